@@ -1,0 +1,70 @@
+"""Input checks that raise a ``ValueError`` naming the field and the allowed range."""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+
+
+def finite_float(name: str, value: Any) -> float:
+    """Return ``value`` as a float; raise ``ValueError`` if it is not a finite real number."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a finite real number; got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite real number; got {v}")
+    return v
+
+
+def positive(name: str, value: Any) -> float:
+    """A finite float > 0."""
+    v = finite_float(name, value)
+    if not v > 0.0:
+        raise ValueError(f"{name} must be > 0; got {v}")
+    return v
+
+
+def non_negative(name: str, value: Any) -> float:
+    """A finite float >= 0."""
+    v = finite_float(name, value)
+    if v < 0.0:
+        raise ValueError(f"{name} must be >= 0; got {v}")
+    return v
+
+
+def in_range(name: str, value: Any, low: float, high: float) -> float:
+    """A finite float in the closed interval [low, high]."""
+    v = finite_float(name, value)
+    if not low <= v <= high:
+        raise ValueError(f"{name} must be in [{low:g}, {high:g}]; got {v}")
+    return v
+
+
+def positive_int(name: str, value: Any, minimum: int = 1) -> int:
+    """An integer >= ``minimum`` (bools are refused)."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer >= {minimum}; got {value!r}")
+    if int(value) < minimum:
+        raise ValueError(f"{name} must be an integer >= {minimum}; got {value}")
+    return int(value)
+
+
+def gain_matrix(name: str, value: Any, n: int, coordinate_names: tuple[str, ...]) -> np.ndarray:
+    """A gain given as n diagonal entries or an n x n matrix -> (n, n) float64 array."""
+    try:
+        arr = np.asarray(value, dtype=np.float64)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a list of {n} numbers or a {n}x{n} matrix; got {value!r}")
+    if arr.shape == (n,):
+        arr = np.diag(arr)
+    elif arr.shape != (n, n):
+        coords = ", ".join(coordinate_names)
+        raise ValueError(
+            f"{name} must have {n} entries (one per coordinate [{coords}]) or be a {n}x{n} "
+            f"matrix; got shape {arr.shape}"
+        )
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite; got {arr.tolist()}")
+    return arr

@@ -1,0 +1,539 @@
+"""The backward-Euler computed-torque controller of the paper (eqs. (9) and (16)-(21)).
+
+The desired motion obeys the model with the PD terms inside it (eq. (9), PAPER_NOTES point 9):
+
+    M ÿᵈ + Φ_qᵀ(qᵈ) λ = Q(qᵈ, yᵈ) + H(qᵈ) u − K_P (qᵈ − q) − K_D (yᵈ − q̇),   φ(qᵈ) = 0,
+
+with the controlled part prescribed, q_cᵈ = p(t). One control step solves the backward-Euler
+discretisation (eqs. (16)-(19)) for z = [q_uᵈ, y_uᵈ, u, λ] (2n − l + m unknowns) by Newton–Raphson
+with the analytic Jacobian of eq. (21), warm-started from the previous step's solution.
+
+Implementation notes
+--------------------
+* The first block row of eq. (20), q_u − q_u,prev − h y_u = 0, is linear; it is eliminated
+  (q_u = q_u,prev + h y_u), which leaves n + m unknowns w = [y_u, u, λ]. Newton on the reduced
+  system takes exactly the same iterates as on the full one. :func:`full_residual` and
+  :func:`full_jacobian` give eqs. (20)-(21) as printed, for tests and diagnostics.
+* Each iteration factorises the reduced Jacobian by LU with partial pivoting; only if that fails
+  (a zero pivot) is an SVD least-squares solve used, and the step is flagged ``svd_used``
+  (PAPER_NOTES point 5: truncating small singular values is unsafe here).
+* Newton stops when both the residual max|F| <= ``tol_residual`` and the relative step
+  max|Δw_i|/(1 + |w_i|) <= ``tol_step`` (PAPER_NOTES point 3). If it has not converged after
+  ``max_iterations``, the iterate with the smallest residual is kept (the previous step's solution
+  if no iterate is finite) and ``converged`` is False: the output is never NaN.
+* Timing is causal (PAPER_NOTES point 6): at t_k the measured q(t_k), q̇(t_k) enter the PD terms
+  of the step that solves for the desired state at t_k, and the resulting u_k is held over
+  [t_k, t_k + h].
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Callable, NamedTuple
+
+import numpy as np
+from numba import prange
+
+from . import _linalg
+from ._jit import source_tag, specialize
+from ._linalg import cond1_from_lu, lu_factor, lu_solve, mm, mmt, mtv, mv, norm1, svd_solve, take, take2
+from ._validation import gain_matrix, positive, positive_int
+from .models.base import ModelKernels, NatCoordModel
+
+# Layout of the per-step statistics vector written by the kernels.
+STAT_ITERATIONS, STAT_RESIDUAL, STAT_COND, STAT_CONVERGED, STAT_SVD = range(5)
+NUM_STATS = 5
+
+
+class ControllerKernels(NamedTuple):
+    desired_acceleration: Callable
+    full_residual: Callable
+    full_jacobian: Callable
+    step: Callable
+    step_batch: Callable
+    reset: Callable
+
+
+# Model functions and index sets, bound per model by :func:`controller_kernels` (``ctc_gym._jit``).
+phi_f = phi_q_f = contraction_f = gen_force_f = gen_force_jac_f = input_matrix_f = None
+CIDX = UIDX = np.zeros(0, dtype=np.int64)  # indices of q_c and q_u in q
+NC = NU = 0  # their counts (l and n - l)
+
+_KERNEL_NAMES = ("assemble", "desired_acceleration", "jacobian_blocks", "reduced", "_full_parts",
+                 "full_residual", "full_jacobian", "step", "step_batch", "reset")
+_CACHE: dict[tuple, ControllerKernels] = {}
+
+
+def controller_kernels(k: ModelKernels, controlled: tuple[int, ...], n: int) -> ControllerKernels:
+    """The controller kernels compiled for model functions ``k`` (once per model kind)."""
+    key = (id(k), tuple(controlled), n)
+    if key not in _CACHE:
+        cidx = np.array(controlled, dtype=np.int64)
+        uidx = np.array([i for i in range(n) if i not in controlled], dtype=np.int64)
+        bindings = {
+            "phi_f": k.phi, "phi_q_f": k.phi_q, "contraction_f": k.contraction,
+            "gen_force_f": k.gen_force, "gen_force_jac_f": k.gen_force_jac,
+            "input_matrix_f": k.input_matrix,
+            "CIDX": cidx, "UIDX": uidx, "NC": len(cidx), "NU": len(uidx),
+        }
+        module = sys.modules[__name__]
+        tag = source_tag(module, _linalg, *[bindings[x] for x in list(bindings)[:6]],
+                         repr((tuple(controlled), n)))
+        fns = specialize(module, _KERNEL_NAMES, bindings, tag, parallel=("step_batch",))
+        _CACHE[key] = ControllerKernels(**{f: fns[f] for f in ControllerKernels._fields})
+    return _CACHE[key]
+
+
+def workspace_shapes(n: int, m: int, l: int) -> tuple[tuple[int], tuple[int, int, int]]:  # noqa: E741
+    """Shapes of the vector and matrix workspaces :func:`step` needs for a model (n, m, l)."""
+    nw = n + m
+    return (5 * nw + 7 * n + m,), (10, nw, nw)
+
+
+def assemble(qc, qu, out):
+    """out = S_c q_c + S_u q_u (n,)."""
+    for i in range(NC):
+        out[CIDX[i]] = qc[i]
+    for i in range(NU):
+        out[UIDX[i]] = qu[i]
+
+
+def desired_acceleration(qd, yd, u, lam, qm, vm, p, minv, kp, kd, jac, hm, f, tn, acc):
+    """acc = ÿᵈ = M⁻¹(−Φ_qᵀλ + Q + H u − K_P(qᵈ − q) − K_D(yᵈ − q̇)) (eqs. (13)-(14)); also fills
+    jac = Φ_q(qᵈ) and hm = H(qᵈ). ``f``, ``tn``: (n,) scratch."""
+    n = qd.shape[0]
+    phi_q_f(qd, p, jac)
+    input_matrix_f(qd, p, hm)
+    gen_force_f(qd, yd, p, f)
+    mtv(jac, lam, tn)
+    for i in range(n):
+        s = f[i] - tn[i]
+        for j in range(u.shape[0]):
+            s += hm[i, j] * u[j]
+        for j in range(n):
+            s -= kp[i, j] * (qd[j] - qm[j]) + kd[i, j] * (yd[j] - vm[j])
+        f[i] = s
+    mv(minv, f, acc)
+
+
+def jacobian_blocks(qd, yd, u, lam, p, minv, kp, kd, jac, hm, dq, dv, a, ma, mb, mh, mjt):
+    """ma = M⁻¹A S_u, mb = M⁻¹B S_u, mh = M⁻¹H, mjt = M⁻¹Φ_qᵀ, where
+    A = ∂(Φ_qᵀλ − Hu)/∂q + K_P − ∂Q/∂q and B = K_D − ∂Q/∂q̇, so that ∂ÿᵈ/∂q_u = −M⁻¹A S_u and
+    ∂ÿᵈ/∂y_u = −M⁻¹B S_u (the blocks of eq. (21)). ``dq``, ``dv``, ``a``: (n, n) scratch."""
+    n = qd.shape[0]
+    gen_force_jac_f(qd, yd, p, dq, dv)
+    contraction_f(qd, lam, u, p, a)
+    for i in range(n):
+        for j in range(NU):
+            sa = 0.0
+            sb = 0.0
+            c = UIDX[j]
+            for t in range(n):
+                sa += minv[i, t] * (a[t, c] + kp[t, c] - dq[t, c])
+                sb += minv[i, t] * (kd[t, c] - dv[t, c])
+            ma[i, j] = sa
+            mb[i, j] = sb
+    mm(minv, hm, mh)
+    mmt(minv, jac, mjt)
+
+
+def reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, ws, wm):
+    """Residual R and Jacobian J of eqs. (20)-(21) with q_u = q_u,prev + h y_u eliminated,
+    for w = [y_u, u, λ]. ``ws``: vector scratch, ``wm``: matrix scratch (>= 9 slots)."""
+    n = qm.shape[0]
+    nl = yc.shape[1]
+    mm_ = w.shape[0] - NU - nl
+    yu = w[:NU]
+    u = w[NU:NU + nl]
+    lam = w[NU + nl:]
+    qu, o = take(ws, 0, NU)
+    qd, o = take(ws, o, n)
+    yd, o = take(ws, o, n)
+    acc, o = take(ws, o, n)
+    f, o = take(ws, o, n)
+    tn, o = take(ws, o, n)
+    ph, o = take(ws, o, mm_)
+    jac, s = take2(wm, 0, mm_, n)
+    hm, s = take2(wm, s, n, nl)
+    dq, s = take2(wm, s, n, n)
+    dv, s = take2(wm, s, n, n)
+    a, s = take2(wm, s, n, n)
+    ma, s = take2(wm, s, n, NU)
+    mb, s = take2(wm, s, n, NU)
+    mh, s = take2(wm, s, n, nl)
+    mjt, s = take2(wm, s, n, mm_)
+    for i in range(NU):
+        qu[i] = qu_prev[i] + h * yu[i]
+    assemble(yc[0], qu, qd)
+    assemble(yc[1], yu, yd)
+    desired_acceleration(qd, yd, u, lam, qm, vm, p, minv, kp, kd, jac, hm, f, tn, acc)
+    jacobian_blocks(qd, yd, u, lam, p, minv, kp, kd, jac, hm, dq, dv, a, ma, mb, mh, mjt)
+    phi_f(qd, p, ph)
+    r3, r4 = NU, NU + nl
+    for i in range(NU):
+        ui = UIDX[i]
+        R[i] = yu[i] - yu_prev[i] - h * acc[ui]
+        for j in range(NU):
+            J[i, j] = (1.0 if i == j else 0.0) + h * (h * ma[ui, j] + mb[ui, j])
+        for j in range(nl):
+            J[i, NU + j] = -h * mh[ui, j]
+        for j in range(mm_):
+            J[i, r4 + j] = h * mjt[ui, j]
+    for i in range(nl):
+        ci = CIDX[i]
+        R[r3 + i] = yc[2, i] - acc[ci]
+        for j in range(NU):
+            J[r3 + i, j] = h * ma[ci, j] + mb[ci, j]
+        for j in range(nl):
+            J[r3 + i, NU + j] = -mh[ci, j]
+        for j in range(mm_):
+            J[r3 + i, r4 + j] = mjt[ci, j]
+    for i in range(mm_):
+        R[r4 + i] = ph[i]
+        for j in range(NU):
+            J[r4 + i, j] = h * jac[i, UIDX[j]]
+        for j in range(nl + mm_):
+            J[r4 + i, NU + j] = 0.0
+
+
+def _full_parts(z, yc, qm, vm, p, minv, kp, kd):
+    """Shared part of eqs. (20)-(21) evaluated at the full z = [q_u, y_u, u, λ] (allocates)."""
+    n = qm.shape[0]
+    nl = yc.shape[1]
+    mm_ = z.shape[0] - 2 * NU - nl
+    qd = np.empty(n)
+    yd = np.empty(n)
+    assemble(yc[0], z[:NU], qd)
+    assemble(yc[1], z[NU:2 * NU], yd)
+    u = z[2 * NU:2 * NU + nl]
+    lam = z[2 * NU + nl:]
+    jac = np.empty((mm_, n))
+    hm = np.empty((n, nl))
+    acc = np.empty(n)
+    desired_acceleration(qd, yd, u, lam, qm, vm, p, minv, kp, kd, jac, hm, np.empty(n),
+                         np.empty(n), acc)
+    return qd, yd, u, lam, jac, hm, acc
+
+
+def full_residual(z, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h):
+    """F(z) of eq. (20) for z = [q_u, y_u, u, λ]; ``yc`` (3, l): q_cᵈ, y_cᵈ, ẏ_cᵈ."""
+    nl = yc.shape[1]
+    qd, yd, u, lam, jac, hm, acc = _full_parts(z, yc, qm, vm, p, minv, kp, kd)
+    out = np.empty(z.shape[0])
+    out[:NU] = z[:NU] - qu_prev - h * z[NU:2 * NU]
+    for i in range(NU):
+        out[NU + i] = z[NU + i] - yu_prev[i] - h * acc[UIDX[i]]
+    for i in range(nl):
+        out[2 * NU + i] = yc[2, i] - acc[CIDX[i]]
+    ph = np.empty(z.shape[0] - 2 * NU - nl)
+    phi_f(qd, p, ph)
+    out[2 * NU + nl:] = ph
+    return out
+
+
+def full_jacobian(z, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h):
+    """J = ∂F/∂z of eq. (21), (2n − l + m) square."""
+    n = qm.shape[0]
+    nl = yc.shape[1]
+    qd, yd, u, lam, jac, hm, acc = _full_parts(z, yc, qm, vm, p, minv, kp, kd)
+    mm_ = lam.shape[0]
+    ma = np.empty((n, NU))
+    mb = np.empty((n, NU))
+    mh = np.empty((n, nl))
+    mjt = np.empty((n, mm_))
+    jacobian_blocks(qd, yd, u, lam, p, minv, kp, kd, jac, hm, np.empty((n, n)),
+                    np.empty((n, n)), np.empty((n, n)), ma, mb, mh, mjt)
+    nz = z.shape[0]
+    J = np.zeros((nz, nz))
+    r2, r3, r4 = NU, 2 * NU, 2 * NU + nl
+    for i in range(NU):
+        ui = UIDX[i]
+        J[i, i] = 1.0
+        J[i, NU + i] = -h
+        for j in range(NU):
+            J[r2 + i, j] = h * ma[ui, j]
+            J[r2 + i, NU + j] = (1.0 if i == j else 0.0) + h * mb[ui, j]
+        for j in range(nl):
+            J[r2 + i, 2 * NU + j] = -h * mh[ui, j]
+        for j in range(mm_):
+            J[r2 + i, r4 + j] = h * mjt[ui, j]
+    for i in range(nl):
+        ci = CIDX[i]
+        for j in range(NU):
+            J[r3 + i, j] = ma[ci, j]
+            J[r3 + i, NU + j] = mb[ci, j]
+        for j in range(nl):
+            J[r3 + i, 2 * NU + j] = -mh[ci, j]
+        for j in range(mm_):
+            J[r3 + i, r4 + j] = mjt[ci, j]
+    for i in range(mm_):
+        for j in range(NU):
+            J[r4 + i, j] = jac[i, UIDX[j]]
+    return J
+
+
+def step(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h,
+         tol_res, tol_step, max_iter, qdes, ydes, stats, ws, wm, iws):
+    """One control step, in place: Newton on the reduced system from the warm start ``w``.
+
+    Updates w = [y_u, u, λ] and the stored previous desired state (qu_prev, yu_prev), writes the
+    full desired state (qdes, ydes) and the statistics vector. ``ws``, ``wm``: float scratch of
+    the shapes :func:`workspace_shapes` gives; ``iws``: int scratch (n + m,).
+    """
+    nw = w.shape[0]
+    nl = yc.shape[1]
+    R, o = take(ws, 0, nw)
+    J = wm[9, :nw, :nw]
+    w0, o = take(ws, o, nw)
+    best, o = take(ws, o, nw)
+    dw, o = take(ws, o, nw)
+    e, o = take(ws, o, nw)
+    scratch = ws[o:]
+    w0[:] = w
+    best[:] = w
+    best_res = np.inf
+    reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, scratch, wm)
+    it = 0
+    step_size = np.inf
+    converged = False
+    svd_used = False
+    cond = np.nan
+    res = np.inf
+    while True:
+        res = 0.0
+        for i in range(nw):
+            r = abs(R[i])
+            if not r <= res:  # NaN-safe max
+                res = r
+        if res < best_res:  # False for NaN
+            best_res = res
+            best[:] = w
+        if it > 0 and res <= tol_res and step_size <= tol_step:
+            converged = True
+            break
+        if it >= max_iter or not np.isfinite(res):
+            break
+        jn = norm1(J)
+        for i in range(nw):
+            dw[i] = -R[i]
+        if lu_factor(J, iws):
+            lu_solve(J, iws, dw)
+            cond = cond1_from_lu(jn, J, iws, e)
+        else:
+            reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, scratch, wm)
+            dw[:] = svd_solve(J, -R)
+            svd_used = True
+            cond = np.inf
+        step_size = 0.0
+        for i in range(nw):
+            w[i] += dw[i]
+            s = abs(dw[i]) / (1.0 + abs(w[i]))
+            if not s <= step_size:  # NaN-safe max
+                step_size = s
+        it += 1
+        reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, scratch, wm)
+    if not converged:
+        if np.isfinite(best_res):
+            w[:] = best
+            res = best_res
+        else:
+            w[:] = w0
+            res = np.inf
+    for i in range(NU):
+        qu_prev[i] = qu_prev[i] + h * w[i]
+        yu_prev[i] = w[i]
+    for i in range(nl):
+        qdes[CIDX[i]] = yc[0, i]
+        ydes[CIDX[i]] = yc[1, i]
+    for i in range(NU):
+        qdes[UIDX[i]] = qu_prev[i]
+        ydes[UIDX[i]] = yu_prev[i]
+    stats[STAT_ITERATIONS] = it
+    stats[STAT_RESIDUAL] = res
+    stats[STAT_COND] = cond
+    stats[STAT_CONVERGED] = 1.0 if converged else 0.0
+    stats[STAT_SVD] = 1.0 if svd_used else 0.0
+
+
+def step_batch(ws_, qu_prevs, yu_prevs, ycs, qms, vms, ps, minvs, kp, kd, h,
+               tol_res, tol_step, max_iter, qdess, ydess, statss, wss, wms, iwss):
+    """:func:`step` over a batch (leading axis B on every per-environment array)."""
+    for b in prange(ws_.shape[0]):
+        step(ws_[b], qu_prevs[b], yu_prevs[b], ycs[b], qms[b], vms[b], ps[b], minvs[b], kp, kd,
+             h, tol_res, tol_step, max_iter, qdess[b], ydess[b], statss[b], wss[b], wms[b],
+             iwss[b])
+
+
+def reset(w, qu_prev, yu_prev, qm, vm, h):
+    """Initialise from a measurement only: desired state one step back along q̇, u = λ = 0."""
+    w[:] = 0.0
+    for i in range(NU):
+        ui = UIDX[i]
+        qu_prev[i] = qm[ui] - h * vm[ui]
+        yu_prev[i] = vm[ui]
+        w[i] = vm[ui]
+
+
+class ComputedTorqueController:
+    """Backward-Euler computed-torque controller for an under-actuated natural-coordinate model.
+
+    Args:
+        model: the controller's *nominal* model (it may differ from the simulated plant).
+        Kp: position gain [N/m]: n diagonal entries or an n x n matrix (paper: diag(8, 0.8, 0.8)).
+        Kd: velocity gain [N·s/m]: likewise (paper: diag(20, 4, 4)).
+        h: control period [s], > 0 (paper: 0.01).
+        tol_residual: Newton residual tolerance max|F|, > 0.
+        tol_step: Newton relative step tolerance, > 0.
+        max_iterations: Newton iterations per step before giving up (flagged), >= 1.
+
+    Use: :meth:`reset` with the first measurement, then at each control instant
+    :meth:`step` with the measured state and the desired controlled coordinates; it returns the
+    input u (l,) [N] to hold over the next period.
+    """
+
+    def __init__(
+        self,
+        model: NatCoordModel,
+        Kp: np.ndarray | list = (8.0, 0.8, 0.8),  # [N/m]
+        Kd: np.ndarray | list = (20.0, 4.0, 4.0),  # [N s/m]
+        h: float = 0.01,  # [s]
+        tol_residual: float = 1e-9,
+        tol_step: float = 1e-9,
+        max_iterations: int = 20,
+    ) -> None:
+        self.model = model
+        self.Kp = gain_matrix("controller.Kp", Kp, model.n, model.coordinate_names)
+        self.Kd = gain_matrix("controller.Kd", Kd, model.n, model.coordinate_names)
+        self.h = positive("controller.h", h)
+        self.tol_residual = positive("controller.tol_residual", tol_residual)
+        self.tol_step = positive("controller.tol_step", tol_step)
+        self.max_iterations = positive_int("controller.max_iterations", max_iterations)
+        self._k = controller_kernels(model.kernels, model.controlled, model.n)
+        self._p = np.ascontiguousarray(model.params, dtype=np.float64)
+        self._minv = np.ascontiguousarray(model.mass_inv)
+        n, l, m = model.n, model.l, model.m
+        self._w = np.zeros(n + m)
+        self._qu_prev = np.zeros(n - l)
+        self._yu_prev = np.zeros(n - l)
+        self._qdes = np.full(n, np.nan)
+        self._ydes = np.full(n, np.nan)
+        self._stats = np.zeros(NUM_STATS)
+        self._yc = np.zeros((3, l))
+        ws_shape, wm_shape = workspace_shapes(n, m, l)
+        self._ws = np.zeros(ws_shape)
+        self._wm = np.zeros(wm_shape)
+        self._iws = np.zeros(n + m, dtype=np.int64)
+        self._is_reset = False
+
+    # ------------------------------------------------------------------ state
+    def reset(self, q: np.ndarray, qdot: np.ndarray) -> None:
+        """Start a new run from the measured state q, q̇ (each (n,)): the previous desired state is
+        taken one period back along q̇, and the Newton guess for u and λ is zero."""
+        q, v = self._measurement(q, qdot)
+        self._k.reset(self._w, self._qu_prev, self._yu_prev, q, v, self.h)
+        self._qdes[:] = np.nan
+        self._ydes[:] = np.nan
+        self._stats[:] = 0.0
+        self._is_reset = True
+
+    def step(self, q: np.ndarray, qdot: np.ndarray, desired: np.ndarray) -> np.ndarray:
+        """One control step at t_k.
+
+        Args:
+            q, qdot: measured state at t_k, each (n,) [m], [m/s].
+            desired: (3, l) array of the controlled coordinates' desired position, velocity and
+                acceleration at t_k (for the cart-pole: x2ᵈ, ẋ2ᵈ, ẍ2ᵈ); (3,) is accepted for l = 1.
+
+        Returns:
+            u (l,) [N]: the input to hold over [t_k, t_k + h].
+        """
+        if not self._is_reset:
+            raise RuntimeError("call reset(q, qdot) before the first step")
+        q, v = self._measurement(q, qdot)
+        yc = np.asarray(desired, dtype=np.float64)
+        if yc.shape == (3,) and self.model.l == 1:
+            yc = yc.reshape(3, 1)
+        if yc.shape != (3, self.model.l) or not np.all(np.isfinite(yc)):
+            raise ValueError(f"desired must be a finite (3, {self.model.l}) array; got {yc!r}")
+        self._yc[:] = yc
+        self._k.step(self._w, self._qu_prev, self._yu_prev, self._yc, q, v, self._p, self._minv,
+                     self.Kp, self.Kd, self.h, self.tol_residual, self.tol_step,
+                     self.max_iterations, self._qdes, self._ydes, self._stats, self._ws, self._wm,
+                     self._iws)
+        return self.u
+
+    def _measurement(self, q: np.ndarray, qdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n = self.model.n
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        v = np.ascontiguousarray(qdot, dtype=np.float64)
+        if q.shape != (n,) or v.shape != (n,):
+            raise ValueError(f"q and qdot must each have shape ({n},); got {q.shape}, {v.shape}")
+        return q, v
+
+    # ------------------------------------------------------------------ outputs of the last step
+    @property
+    def u(self) -> np.ndarray:
+        """Input of the last step (l,) [N]."""
+        nu = self.model.n - self.model.l
+        return self._w[nu:nu + self.model.l].copy()
+
+    @property
+    def lam(self) -> np.ndarray:
+        """Desired Lagrange multipliers λ (m,) of the last step [N/m for the cart-pole]."""
+        return self._w[self.model.n:].copy()
+
+    @property
+    def q_des(self) -> np.ndarray:
+        """Desired coordinates qᵈ (n,) [m] at the last step's instant."""
+        return self._qdes.copy()
+
+    @property
+    def qdot_des(self) -> np.ndarray:
+        """Desired velocities yᵈ (n,) [m/s] at the last step's instant."""
+        return self._ydes.copy()
+
+    @property
+    def iterations(self) -> int:
+        """Newton iterations of the last step."""
+        return int(self._stats[STAT_ITERATIONS])
+
+    @property
+    def residual(self) -> float:
+        """max|F| at the returned solution of the last step."""
+        return float(self._stats[STAT_RESIDUAL])
+
+    @property
+    def condition(self) -> float:
+        """1-norm condition number of the last factorised (reduced) Jacobian; inf if SVD was used."""
+        return float(self._stats[STAT_COND])
+
+    @property
+    def converged(self) -> bool:
+        """Whether Newton met both tolerances in the last step."""
+        return bool(self._stats[STAT_CONVERGED])
+
+    @property
+    def svd_used(self) -> bool:
+        """Whether the LU factorisation failed and the SVD fallback solved a Newton step."""
+        return bool(self._stats[STAT_SVD])
+
+    # ------------------------------------------------------------------ eqs. (20)-(21) as printed
+    def unknowns(self) -> np.ndarray:
+        """The last solution as the paper's z = [q_uᵈ, y_uᵈ, u, λ] (2n − l + m,)."""
+        return np.concatenate([self._qu_prev, self._w])
+
+    def full_residual(self, z: np.ndarray, qu_prev: np.ndarray, yu_prev: np.ndarray,
+                      desired: np.ndarray, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """F(z) of eq. (20) (2n − l + m,) for explicit previous desired state and measurement."""
+        return self._k.full_residual(*self._full_args(z, qu_prev, yu_prev, desired, q, qdot))
+
+    def full_jacobian(self, z: np.ndarray, qu_prev: np.ndarray, yu_prev: np.ndarray,
+                      desired: np.ndarray, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+        """J(z) = ∂F/∂z of eq. (21), (2n − l + m, 2n − l + m)."""
+        return self._k.full_jacobian(*self._full_args(z, qu_prev, yu_prev, desired, q, qdot))
+
+    def _full_args(self, z, qu_prev, yu_prev, desired, q, qdot):
+        f = np.ascontiguousarray
+        yc = f(np.asarray(desired, float).reshape(3, self.model.l))
+        return (f(z, float), f(qu_prev, float), f(yu_prev, float), yc, f(q, float), f(qdot, float),
+                self._p, self._minv, self.Kp, self.Kd, self.h)

@@ -1,0 +1,323 @@
+"""The simulated system: the Baumgarte-stabilised DAE of eq. (25), with force saturation.
+
+    [ M    Φ_qᵀ ] [ q̈ ]   [ Q(q, q̇) + H(q) u                      ]
+    [ Φ_q  0    ] [ λ  ] = [ −Φ̇_q q̇ − 2α Φ_q q̇ − β² φ(q)           ]          eq. (25)
+
+(``Q`` in eq. (25) is the applied generalised force including the input, PAPER_NOTES point 8.)
+The m x m Schur complement Φ_q M⁻¹ Φ_qᵀ is solved for λ, then q̈ = M⁻¹(Q + H u − Φ_qᵀ λ). Over one
+control period h the input is held constant (zero-order hold) and the state is advanced by
+``substeps`` classical RK4 steps; two already agree with a hundred to ~1e-10 m over the paper's
+15 s run (DESIGN.md). The kernels work for any :class:`~ctc_gym.models.NatCoordModel`.
+"""
+
+from __future__ import annotations
+
+import sys
+from typing import Callable, NamedTuple
+
+import numpy as np
+from numba import prange
+
+from . import _linalg
+from ._jit import source_tag, specialize
+from ._linalg import mm, mmt, mv, solve_inplace, take, take2
+from ._validation import non_negative, positive, positive_int
+from .models.base import ModelKernels, NatCoordModel
+
+
+class PlantKernels(NamedTuple):
+    accel: Callable
+    step: Callable
+    step_batch: Callable
+    project: Callable
+    residuals: Callable
+
+
+# Model functions, bound per model by :func:`plant_kernels` (see ``ctc_gym._jit``).
+phi_f = phi_q_f = gamma_f = gen_force_f = input_matrix_f = None
+
+_KERNEL_NAMES = ("accel", "step", "step_batch", "project", "residuals")
+
+_CACHE: dict[int, PlantKernels] = {}
+
+
+def plant_kernels(k: ModelKernels) -> PlantKernels:
+    """The plant kernels compiled for the model functions ``k`` (once per model kind)."""
+    key = id(k)
+    if key not in _CACHE:
+        bindings = {
+            "phi_f": k.phi, "phi_q_f": k.phi_q, "gamma_f": k.gamma,
+            "gen_force_f": k.gen_force, "input_matrix_f": k.input_matrix,
+        }
+        tag = source_tag(sys.modules[__name__], _linalg, *bindings.values())
+        fns = specialize(sys.modules[__name__], _KERNEL_NAMES, bindings, tag, parallel=("step_batch",))
+        _CACHE[key] = PlantKernels(**fns)
+    return _CACHE[key]
+
+
+def workspace_shapes(n: int, m: int, l: int) -> tuple[tuple[int], tuple[int, int, int]]:  # noqa: E741
+    """Shapes of the vector and matrix workspaces :func:`step` needs for a model (n, m, l)."""
+    d = max(n, m, l)
+    return (12 * n + 4 * m,), (4, d, d)
+
+
+def accel(q, v, u, p, minv, alpha, beta, ws, wm, iws, qdd, lam):
+    """q̈ (n,) and λ (m,) of eq. (25) at (q, q̇) under input u, written into ``qdd`` and ``lam``.
+
+    ``ws``: float scratch (>= 2n + 3m,), ``wm``: matrix scratch (4, d, d), ``iws``: int (m,).
+    """
+    n = q.shape[0]
+    m = lam.shape[0]
+    l = u.shape[0]  # noqa: E741
+    force, o = take(ws, 0, n)
+    minv_f, o = take(ws, o, n)
+    hm, s = take2(wm, 0, n, l)
+    jac, s = take2(wm, s, m, n)
+    minv_jt, s = take2(wm, s, n, m)
+    schur, s = take2(wm, s, m, m)
+    rhs, o = take(ws, o, m)
+    t1, o = take(ws, o, m)
+    t2, o = take(ws, o, m)
+    gen_force_f(q, v, p, force)
+    input_matrix_f(q, p, hm)
+    for i in range(n):  # force += H u
+        for j in range(l):
+            force[i] += hm[i, j] * u[j]
+    phi_q_f(q, p, jac)
+    gamma_f(q, v, p, rhs)
+    phi_f(q, p, t1)
+    mv(jac, v, t2)
+    for i in range(m):  # rhs of the constraint row of eq. (25)
+        rhs[i] = -rhs[i] - 2.0 * alpha * t2[i] - beta * beta * t1[i]
+    mmt(minv, jac, minv_jt)
+    mv(minv, force, minv_f)
+    mm(jac, minv_jt, schur)
+    mv(jac, minv_f, lam)
+    for i in range(m):
+        lam[i] -= rhs[i]
+    if not solve_inplace(schur, lam, iws):
+        lam[:] = np.nan
+    mv(minv_jt, lam, qdd)
+    for i in range(n):
+        qdd[i] = minv_f[i] - qdd[i]
+
+
+def step(q, v, u, p, minv, alpha, beta, dt, nsub, ws, wm, iws):
+    """Advance (q, v) in place by ``nsub`` RK4 steps of ``dt / nsub`` with u held constant.
+
+    ``ws``, ``wm``: float scratch of the shapes :func:`workspace_shapes` gives; ``iws``: int (m,).
+    """
+    n = q.shape[0]
+    q2, o = take(ws, 0, n)
+    v2, o = take(ws, o, n)
+    q3, o = take(ws, o, n)
+    v3, o = take(ws, o, n)
+    q4, o = take(ws, o, n)
+    v4, o = take(ws, o, n)
+    a1, o = take(ws, o, n)
+    a2, o = take(ws, o, n)
+    a3, o = take(ws, o, n)
+    a4, o = take(ws, o, n)
+    lam, o = take(ws, o, iws.shape[0])
+    scratch = ws[o:]
+    hs = dt / nsub
+    for _ in range(nsub):
+        accel(q, v, u, p, minv, alpha, beta, scratch, wm, iws, a1, lam)
+        for i in range(n):
+            q2[i] = q[i] + 0.5 * hs * v[i]
+            v2[i] = v[i] + 0.5 * hs * a1[i]
+        accel(q2, v2, u, p, minv, alpha, beta, scratch, wm, iws, a2, lam)
+        for i in range(n):
+            q3[i] = q[i] + 0.5 * hs * v2[i]
+            v3[i] = v[i] + 0.5 * hs * a2[i]
+        accel(q3, v3, u, p, minv, alpha, beta, scratch, wm, iws, a3, lam)
+        for i in range(n):
+            q4[i] = q[i] + hs * v3[i]
+            v4[i] = v[i] + hs * a3[i]
+        accel(q4, v4, u, p, minv, alpha, beta, scratch, wm, iws, a4, lam)
+        for i in range(n):
+            q[i] += hs / 6.0 * (v[i] + 2.0 * v2[i] + 2.0 * v3[i] + v4[i])
+            v[i] += hs / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i])
+
+
+def step_batch(qs, vs, us, ps, minvs, alpha, beta, dt, nsub, wss, wms, iwss):
+    """:func:`step` over a batch: qs, vs (B, n); us (B, l); ps (B, P); minvs (B, n, n);
+    scratch wss, wms, iwss with a leading batch axis."""
+    for b in prange(qs.shape[0]):
+        step(qs[b], vs[b], us[b], ps[b], minvs[b], alpha, beta, dt, nsub, wss[b], wms[b], iwss[b])
+
+
+def project(q, v, p, minv, tol, max_iter, m):
+    """Project (q, v) in place onto φ(q) = 0, Φ_q q̇ = 0 along the M-metric (smallest
+    kinetic-energy change). Returns the number of position iterations, or −1 on failure."""
+    n = q.shape[0]
+    ph = np.empty(m)
+    jac = np.empty((m, n))
+    minv_jt = np.empty((n, m))
+    schur = np.empty((m, m))
+    dq = np.empty(n)
+    piv = np.empty(m, np.int64)
+    it = 0
+    while True:
+        phi_f(q, p, ph)
+        if np.max(np.abs(ph)) <= tol:
+            break
+        if it >= max_iter:
+            return -1
+        phi_q_f(q, p, jac)
+        mmt(minv, jac, minv_jt)
+        mm(jac, minv_jt, schur)
+        if not solve_inplace(schur, ph, piv):
+            return -1
+        mv(minv_jt, ph, dq)
+        q -= dq
+        it += 1
+    phi_q_f(q, p, jac)
+    mmt(minv, jac, minv_jt)
+    mm(jac, minv_jt, schur)
+    mv(jac, v, ph)
+    if not solve_inplace(schur, ph, piv):
+        return -1
+    mv(minv_jt, ph, dq)
+    v -= dq
+    return it
+
+
+def residuals(q, v, p, m):
+    """Constraint residuals as distances: (max_i |φ_i| / |∇φ_i| [m], max_i |Φ_q,i q̇| / |∇φ_i|
+    [m/s]) — to first order, how far q is from the constraint manifold and how fast it moves
+    off it, whatever the scaling of φ."""
+    n = q.shape[0]
+    ph = np.empty(m)
+    jac = np.empty((m, n))
+    phi_f(q, p, ph)
+    phi_q_f(q, p, jac)
+    pos = 0.0
+    vel = 0.0
+    for i in range(m):
+        g = np.sqrt(np.sum(jac[i] * jac[i]))
+        pos = max(pos, abs(ph[i]) / g)
+        vel = max(vel, abs(np.sum(jac[i] * v)) / g)
+    return pos, vel
+
+
+def check_force_limit(force_limit: float | list | np.ndarray | None, l: int, name: str = "force_limit"
+                      ) -> np.ndarray:
+    """Force limits as an (l,) array, +inf where unbounded; ``None`` means unbounded."""
+    if force_limit is None:
+        return np.full(l, np.inf)
+    if np.isscalar(force_limit):
+        return np.full(l, positive(name, force_limit))
+    vals = list(force_limit)
+    if len(vals) != l:
+        raise ValueError(f"{name} must be null, a number or a list of {l} numbers; got {force_limit!r}")
+    return np.array(
+        [np.inf if v is None else positive(f"{name}[{i}]", v) for i, v in enumerate(vals)]
+    )
+
+
+class Plant:
+    """Fixed-step simulation of a natural-coordinate model under a zero-order-hold input.
+
+    Args:
+        model: the simulated system (its parameters are the *true* ones; they may differ from the
+            controller's nominal model).
+        h: control period [s], > 0: :meth:`step` advances the state by ``h``.
+        alpha, beta: Baumgarte parameters [1/s], >= 0 (paper: 5 and 5).
+        force_limit: saturation |u_i| <= F_max,i [N]; ``None`` for unbounded (paper Fig. 3).
+        substeps: RK4 steps per control period, >= 1.
+
+    The state is ``q`` (n,) [m] and ``qdot`` (n,) [m/s], read through the properties (copies).
+    """
+
+    def __init__(
+        self,
+        model: NatCoordModel,
+        h: float = 0.01,  # [s]
+        alpha: float = 5.0,  # [1/s]
+        beta: float = 5.0,  # [1/s]
+        force_limit: float | list | None = None,  # [N]
+        substeps: int = 2,
+    ) -> None:
+        self.model = model
+        self.h = positive("controller.h", h)
+        self.alpha = non_negative("plant.alpha", alpha)
+        self.beta = non_negative("plant.beta", beta)
+        self.force_limit = check_force_limit(force_limit, model.l, "plant.force_limit")
+        self.substeps = positive_int("plant.substeps", substeps)
+        self._k = plant_kernels(model.kernels)
+        self._p = np.ascontiguousarray(model.params, dtype=np.float64)
+        self._minv = np.ascontiguousarray(model.mass_inv)
+        self._q = np.zeros(model.n)
+        self._v = np.zeros(model.n)
+        self._u = np.zeros(model.l)
+        ws_shape, wm_shape = workspace_shapes(model.n, model.m, model.l)
+        self._ws = np.zeros(ws_shape)
+        self._wm = np.zeros(wm_shape)
+        self._iws = np.zeros(model.m, dtype=np.int64)
+
+    @property
+    def q(self) -> np.ndarray:
+        """Descriptor coordinates (n,) [m]."""
+        return self._q.copy()
+
+    @property
+    def qdot(self) -> np.ndarray:
+        """Descriptor velocities (n,) [m/s]."""
+        return self._v.copy()
+
+    def reset(self, q: np.ndarray, qdot: np.ndarray, project: bool = True) -> int:
+        """Set the state; with ``project`` (default) first project it onto the constraints.
+
+        Returns the number of projection iterations. Raises ``ValueError`` if the state is not
+        finite or cannot be projected.
+        """
+        n = self.model.n
+        q = np.array(q, dtype=np.float64).reshape(-1)
+        v = np.array(qdot, dtype=np.float64).reshape(-1)
+        if q.shape != (n,) or v.shape != (n,):
+            raise ValueError(f"q and qdot must each have shape ({n},); got {q.shape}, {v.shape}")
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+            raise ValueError("initial state q, qdot must be finite")
+        iters = 0
+        if project:
+            iters = self._k.project(q, v, self._p, self._minv, 1e-14, 50, self.model.m)
+            if iters < 0:
+                raise ValueError("initial state could not be projected onto the constraints")
+        self._q[:] = q
+        self._v[:] = v
+        return iters
+
+    def saturate(self, u: np.ndarray) -> tuple[np.ndarray, bool]:
+        """Clip the commanded input to the force limit: (applied (l,), whether it was clipped)."""
+        applied = np.clip(u, -self.force_limit, self.force_limit)
+        return applied, bool(np.any(applied != u))
+
+    def step(self, u: np.ndarray | float) -> tuple[np.ndarray, bool]:
+        """Hold ``u`` (l,) [N] (after saturation) over one period h and advance the state.
+
+        Returns ``(u_applied, saturated)``.
+        """
+        self._u[:] = u
+        applied, saturated = self.saturate(self._u)
+        self._k.step(self._q, self._v, applied, self._p, self._minv,
+                     self.alpha, self.beta, self.h, self.substeps, self._ws, self._wm,
+                     self._iws)
+        return applied, saturated
+
+    def acceleration(self, q: np.ndarray, qdot: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """q̈ (n,) [m/s²] and λ (m,) of eq. (25) at a given state and input (no saturation)."""
+        qdd = np.empty(self.model.n)
+        lam = np.empty(self.model.m)
+        self._k.accel(np.ascontiguousarray(q, float), np.ascontiguousarray(qdot, float),
+                      np.ascontiguousarray(np.atleast_1d(u), float), self._p, self._minv,
+                      self.alpha, self.beta, np.empty_like(self._ws), np.empty_like(self._wm),
+                      np.empty_like(self._iws),
+                      qdd, lam)
+        return qdd, lam
+
+    def constraint_residuals(self) -> tuple[float, float]:
+        """(position [m], velocity [m/s]) constraint residuals at the current state: the first-order
+        distance of q from φ(q) = 0 and the speed of q̇ off it (|φ_i| / |∇φ_i|, |Φ_q,i q̇| / |∇φ_i|)."""
+        a, b = self._k.residuals(self._q, self._v, self._p, self.model.m)
+        return float(a), float(b)
