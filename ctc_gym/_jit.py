@@ -17,7 +17,8 @@ from __future__ import annotations
 import hashlib
 import inspect
 import types
-from typing import Any, Callable, Iterable
+from collections.abc import Callable, Iterable
+from typing import Any
 
 from numba import njit
 

@@ -200,7 +200,7 @@ def mmt(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
 @njit(cache=True)
 def take(ws: np.ndarray, ofs: int, size: int):
     """A (size,) view of the workspace at ``ofs``, and the next offset (no allocation)."""
-    return ws[ofs:ofs + size], ofs + size
+    return ws[ofs : ofs + size], ofs + size
 
 
 @njit(cache=True)

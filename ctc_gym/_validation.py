@@ -56,7 +56,7 @@ def gain_matrix(name: str, value: Any, n: int, coordinate_names: tuple[str, ...]
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError):
-        raise ValueError(f"{name} must be a list of {n} numbers or a {n}x{n} matrix; got {value!r}")
+        raise ValueError(f"{name} must be a list of {n} numbers or a {n}x{n} matrix; got {value!r}") from None
     if arr.shape == (n,):
         arr = np.diag(arr)
     elif arr.shape != (n, n):

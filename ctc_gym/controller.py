@@ -29,14 +29,27 @@ Implementation notes
 from __future__ import annotations
 
 import sys
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from numba import prange
 
 from . import _linalg
 from ._jit import source_tag, specialize
-from ._linalg import cond1_from_lu, lu_factor, lu_solve, mm, mmt, mtv, mv, norm1, svd_solve, take, take2
+from ._linalg import (
+    cond1_from_lu,
+    lu_factor,
+    lu_solve,
+    mm,
+    mmt,
+    mtv,
+    mv,
+    norm1,
+    svd_solve,
+    take,
+    take2,
+)
 from ._validation import gain_matrix, positive, positive_int
 from .models.base import ModelKernels, NatCoordModel
 
@@ -59,8 +72,18 @@ phi_f = phi_q_f = contraction_f = gen_force_f = gen_force_jac_f = input_matrix_f
 CIDX = UIDX = np.zeros(0, dtype=np.int64)  # indices of q_c and q_u in q
 NC = NU = 0  # their counts (l and n - l)
 
-_KERNEL_NAMES = ("assemble", "desired_acceleration", "jacobian_blocks", "reduced", "_full_parts",
-                 "full_residual", "full_jacobian", "step", "step_batch", "reset")
+_KERNEL_NAMES = (
+    "assemble",
+    "desired_acceleration",
+    "jacobian_blocks",
+    "reduced",
+    "_full_parts",
+    "full_residual",
+    "full_jacobian",
+    "step",
+    "step_batch",
+    "reset",
+)
 _CACHE: dict[tuple, ControllerKernels] = {}
 
 
@@ -71,14 +94,24 @@ def controller_kernels(k: ModelKernels, controlled: tuple[int, ...], n: int) -> 
         cidx = np.array(controlled, dtype=np.int64)
         uidx = np.array([i for i in range(n) if i not in controlled], dtype=np.int64)
         bindings = {
-            "phi_f": k.phi, "phi_q_f": k.phi_q, "contraction_f": k.contraction,
-            "gen_force_f": k.gen_force, "gen_force_jac_f": k.gen_force_jac,
+            "phi_f": k.phi,
+            "phi_q_f": k.phi_q,
+            "contraction_f": k.contraction,
+            "gen_force_f": k.gen_force,
+            "gen_force_jac_f": k.gen_force_jac,
             "input_matrix_f": k.input_matrix,
-            "CIDX": cidx, "UIDX": uidx, "NC": len(cidx), "NU": len(uidx),
+            "CIDX": cidx,
+            "UIDX": uidx,
+            "NC": len(cidx),
+            "NU": len(uidx),
         }
         module = sys.modules[__name__]
-        tag = source_tag(module, _linalg, *[bindings[x] for x in list(bindings)[:6]],
-                         repr((tuple(controlled), n)))
+        tag = source_tag(
+            module,
+            _linalg,
+            *[bindings[x] for x in list(bindings)[:6]],
+            repr((tuple(controlled), n)),
+        )
         fns = specialize(module, _KERNEL_NAMES, bindings, tag, parallel=("step_batch",))
         _CACHE[key] = ControllerKernels(**{f: fns[f] for f in ControllerKernels._fields})
     return _CACHE[key]
@@ -144,8 +177,8 @@ def reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, ws, wm):
     nl = yc.shape[1]
     mm_ = w.shape[0] - NU - nl
     yu = w[:NU]
-    u = w[NU:NU + nl]
-    lam = w[NU + nl:]
+    u = w[NU : NU + nl]
+    lam = w[NU + nl :]
     qu, o = take(ws, 0, NU)
     qd, o = take(ws, o, n)
     yd, o = take(ws, o, n)
@@ -204,14 +237,13 @@ def _full_parts(z, yc, qm, vm, p, minv, kp, kd):
     qd = np.empty(n)
     yd = np.empty(n)
     assemble(yc[0], z[:NU], qd)
-    assemble(yc[1], z[NU:2 * NU], yd)
-    u = z[2 * NU:2 * NU + nl]
-    lam = z[2 * NU + nl:]
+    assemble(yc[1], z[NU : 2 * NU], yd)
+    u = z[2 * NU : 2 * NU + nl]
+    lam = z[2 * NU + nl :]
     jac = np.empty((mm_, n))
     hm = np.empty((n, nl))
     acc = np.empty(n)
-    desired_acceleration(qd, yd, u, lam, qm, vm, p, minv, kp, kd, jac, hm, np.empty(n),
-                         np.empty(n), acc)
+    desired_acceleration(qd, yd, u, lam, qm, vm, p, minv, kp, kd, jac, hm, np.empty(n), np.empty(n), acc)
     return qd, yd, u, lam, jac, hm, acc
 
 
@@ -220,14 +252,14 @@ def full_residual(z, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h):
     nl = yc.shape[1]
     qd, yd, u, lam, jac, hm, acc = _full_parts(z, yc, qm, vm, p, minv, kp, kd)
     out = np.empty(z.shape[0])
-    out[:NU] = z[:NU] - qu_prev - h * z[NU:2 * NU]
+    out[:NU] = z[:NU] - qu_prev - h * z[NU : 2 * NU]
     for i in range(NU):
         out[NU + i] = z[NU + i] - yu_prev[i] - h * acc[UIDX[i]]
     for i in range(nl):
         out[2 * NU + i] = yc[2, i] - acc[CIDX[i]]
     ph = np.empty(z.shape[0] - 2 * NU - nl)
     phi_f(qd, p, ph)
-    out[2 * NU + nl:] = ph
+    out[2 * NU + nl :] = ph
     return out
 
 
@@ -241,8 +273,25 @@ def full_jacobian(z, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h):
     mb = np.empty((n, NU))
     mh = np.empty((n, nl))
     mjt = np.empty((n, mm_))
-    jacobian_blocks(qd, yd, u, lam, p, minv, kp, kd, jac, hm, np.empty((n, n)),
-                    np.empty((n, n)), np.empty((n, n)), ma, mb, mh, mjt)
+    jacobian_blocks(
+        qd,
+        yd,
+        u,
+        lam,
+        p,
+        minv,
+        kp,
+        kd,
+        jac,
+        hm,
+        np.empty((n, n)),
+        np.empty((n, n)),
+        np.empty((n, n)),
+        ma,
+        mb,
+        mh,
+        mjt,
+    )
     nz = z.shape[0]
     J = np.zeros((nz, nz))
     r2, r3, r4 = NU, 2 * NU, 2 * NU + nl
@@ -272,8 +321,28 @@ def full_jacobian(z, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h):
     return J
 
 
-def step(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h,
-         tol_res, tol_step, max_iter, qdes, ydes, stats, ws, wm, iws):
+def step(
+    w,
+    qu_prev,
+    yu_prev,
+    yc,
+    qm,
+    vm,
+    p,
+    minv,
+    kp,
+    kd,
+    h,
+    tol_res,
+    tol_step,
+    max_iter,
+    qdes,
+    ydes,
+    stats,
+    ws,
+    wm,
+    iws,
+):
     """One control step, in place: Newton on the reduced system from the warm start ``w``.
 
     Updates w = [y_u, u, λ] and the stored previous desired state (qu_prev, yu_prev), writes the
@@ -355,13 +424,52 @@ def step(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h,
     stats[STAT_SVD] = 1.0 if svd_used else 0.0
 
 
-def step_batch(ws_, qu_prevs, yu_prevs, ycs, qms, vms, ps, minvs, kp, kd, h,
-               tol_res, tol_step, max_iter, qdess, ydess, statss, wss, wms, iwss):
+def step_batch(
+    ws_,
+    qu_prevs,
+    yu_prevs,
+    ycs,
+    qms,
+    vms,
+    ps,
+    minvs,
+    kp,
+    kd,
+    h,
+    tol_res,
+    tol_step,
+    max_iter,
+    qdess,
+    ydess,
+    statss,
+    wss,
+    wms,
+    iwss,
+):
     """:func:`step` over a batch (leading axis B on every per-environment array)."""
     for b in prange(ws_.shape[0]):
-        step(ws_[b], qu_prevs[b], yu_prevs[b], ycs[b], qms[b], vms[b], ps[b], minvs[b], kp, kd,
-             h, tol_res, tol_step, max_iter, qdess[b], ydess[b], statss[b], wss[b], wms[b],
-             iwss[b])
+        step(
+            ws_[b],
+            qu_prevs[b],
+            yu_prevs[b],
+            ycs[b],
+            qms[b],
+            vms[b],
+            ps[b],
+            minvs[b],
+            kp,
+            kd,
+            h,
+            tol_res,
+            tol_step,
+            max_iter,
+            qdess[b],
+            ydess[b],
+            statss[b],
+            wss[b],
+            wms[b],
+            iwss[b],
+        )
 
 
 def reset(w, qu_prev, yu_prev, qm, vm, h):
@@ -456,10 +564,28 @@ class ComputedTorqueController:
         if yc.shape != (3, self.model.l) or not np.all(np.isfinite(yc)):
             raise ValueError(f"desired must be a finite (3, {self.model.l}) array; got {yc!r}")
         self._yc[:] = yc
-        self._k.step(self._w, self._qu_prev, self._yu_prev, self._yc, q, v, self._p, self._minv,
-                     self.Kp, self.Kd, self.h, self.tol_residual, self.tol_step,
-                     self.max_iterations, self._qdes, self._ydes, self._stats, self._ws, self._wm,
-                     self._iws)
+        self._k.step(
+            self._w,
+            self._qu_prev,
+            self._yu_prev,
+            self._yc,
+            q,
+            v,
+            self._p,
+            self._minv,
+            self.Kp,
+            self.Kd,
+            self.h,
+            self.tol_residual,
+            self.tol_step,
+            self.max_iterations,
+            self._qdes,
+            self._ydes,
+            self._stats,
+            self._ws,
+            self._wm,
+            self._iws,
+        )
         return self.u
 
     def _measurement(self, q: np.ndarray, qdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -475,12 +601,12 @@ class ComputedTorqueController:
     def u(self) -> np.ndarray:
         """Input of the last step (l,) [N]."""
         nu = self.model.n - self.model.l
-        return self._w[nu:nu + self.model.l].copy()
+        return self._w[nu : nu + self.model.l].copy()
 
     @property
     def lam(self) -> np.ndarray:
         """Desired Lagrange multipliers λ (m,) of the last step [N/m for the cart-pole]."""
-        return self._w[self.model.n:].copy()
+        return self._w[self.model.n :].copy()
 
     @property
     def q_des(self) -> np.ndarray:
@@ -522,18 +648,43 @@ class ComputedTorqueController:
         """The last solution as the paper's z = [q_uᵈ, y_uᵈ, u, λ] (2n − l + m,)."""
         return np.concatenate([self._qu_prev, self._w])
 
-    def full_residual(self, z: np.ndarray, qu_prev: np.ndarray, yu_prev: np.ndarray,
-                      desired: np.ndarray, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+    def full_residual(
+        self,
+        z: np.ndarray,
+        qu_prev: np.ndarray,
+        yu_prev: np.ndarray,
+        desired: np.ndarray,
+        q: np.ndarray,
+        qdot: np.ndarray,
+    ) -> np.ndarray:
         """F(z) of eq. (20) (2n − l + m,) for explicit previous desired state and measurement."""
         return self._k.full_residual(*self._full_args(z, qu_prev, yu_prev, desired, q, qdot))
 
-    def full_jacobian(self, z: np.ndarray, qu_prev: np.ndarray, yu_prev: np.ndarray,
-                      desired: np.ndarray, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
+    def full_jacobian(
+        self,
+        z: np.ndarray,
+        qu_prev: np.ndarray,
+        yu_prev: np.ndarray,
+        desired: np.ndarray,
+        q: np.ndarray,
+        qdot: np.ndarray,
+    ) -> np.ndarray:
         """J(z) = ∂F/∂z of eq. (21), (2n − l + m, 2n − l + m)."""
         return self._k.full_jacobian(*self._full_args(z, qu_prev, yu_prev, desired, q, qdot))
 
     def _full_args(self, z, qu_prev, yu_prev, desired, q, qdot):
         f = np.ascontiguousarray
         yc = f(np.asarray(desired, float).reshape(3, self.model.l))
-        return (f(z, float), f(qu_prev, float), f(yu_prev, float), yc, f(q, float), f(qdot, float),
-                self._p, self._minv, self.Kp, self.Kd, self.h)
+        return (
+            f(z, float),
+            f(qu_prev, float),
+            f(yu_prev, float),
+            yc,
+            f(q, float),
+            f(qdot, float),
+            self._p,
+            self._minv,
+            self.Kp,
+            self.Kd,
+            self.h,
+        )

@@ -13,7 +13,8 @@ control period h the input is held constant (zero-order hold) and the state is a
 from __future__ import annotations
 
 import sys
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from numba import prange
@@ -46,8 +47,11 @@ def plant_kernels(k: ModelKernels) -> PlantKernels:
     key = id(k)
     if key not in _CACHE:
         bindings = {
-            "phi_f": k.phi, "phi_q_f": k.phi_q, "gamma_f": k.gamma,
-            "gen_force_f": k.gen_force, "input_matrix_f": k.input_matrix,
+            "phi_f": k.phi,
+            "phi_q_f": k.phi_q,
+            "gamma_f": k.gamma,
+            "gen_force_f": k.gen_force,
+            "input_matrix_f": k.input_matrix,
         }
         tag = source_tag(sys.modules[__name__], _linalg, *bindings.values())
         fns = specialize(sys.modules[__name__], _KERNEL_NAMES, bindings, tag, parallel=("step_batch",))
@@ -201,8 +205,9 @@ def residuals(q, v, p, m):
     return pos, vel
 
 
-def check_force_limit(force_limit: float | list | np.ndarray | None, l: int, name: str = "force_limit"
-                      ) -> np.ndarray:
+def check_force_limit(
+    force_limit: float | list | np.ndarray | None, l: int, name: str = "force_limit"
+) -> np.ndarray:
     """Force limits as an (l,) array, +inf where unbounded; ``None`` means unbounded."""
     if force_limit is None:
         return np.full(l, np.inf)
@@ -211,9 +216,7 @@ def check_force_limit(force_limit: float | list | np.ndarray | None, l: int, nam
     vals = list(force_limit)
     if len(vals) != l:
         raise ValueError(f"{name} must be null, a number or a list of {l} numbers; got {force_limit!r}")
-    return np.array(
-        [np.inf if v is None else positive(f"{name}[{i}]", v) for i, v in enumerate(vals)]
-    )
+    return np.array([np.inf if v is None else positive(f"{name}[{i}]", v) for i, v in enumerate(vals)])
 
 
 class Plant:
@@ -300,20 +303,40 @@ class Plant:
         """
         self._u[:] = u
         applied, saturated = self.saturate(self._u)
-        self._k.step(self._q, self._v, applied, self._p, self._minv,
-                     self.alpha, self.beta, self.h, self.substeps, self._ws, self._wm,
-                     self._iws)
+        self._k.step(
+            self._q,
+            self._v,
+            applied,
+            self._p,
+            self._minv,
+            self.alpha,
+            self.beta,
+            self.h,
+            self.substeps,
+            self._ws,
+            self._wm,
+            self._iws,
+        )
         return applied, saturated
 
     def acceleration(self, q: np.ndarray, qdot: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """q̈ (n,) [m/s²] and λ (m,) of eq. (25) at a given state and input (no saturation)."""
         qdd = np.empty(self.model.n)
         lam = np.empty(self.model.m)
-        self._k.accel(np.ascontiguousarray(q, float), np.ascontiguousarray(qdot, float),
-                      np.ascontiguousarray(np.atleast_1d(u), float), self._p, self._minv,
-                      self.alpha, self.beta, np.empty_like(self._ws), np.empty_like(self._wm),
-                      np.empty_like(self._iws),
-                      qdd, lam)
+        self._k.accel(
+            np.ascontiguousarray(q, float),
+            np.ascontiguousarray(qdot, float),
+            np.ascontiguousarray(np.atleast_1d(u), float),
+            self._p,
+            self._minv,
+            self.alpha,
+            self.beta,
+            np.empty_like(self._ws),
+            np.empty_like(self._wm),
+            np.empty_like(self._iws),
+            qdd,
+            lam,
+        )
         return qdd, lam
 
     def constraint_residuals(self) -> tuple[float, float]:

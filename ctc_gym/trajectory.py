@@ -61,7 +61,7 @@ class ArctanTrajectory:
         object.__setattr__(self, "moves", tuple(checked))
 
     @classmethod
-    def from_dict(cls, data: dict[str, Any], prefix: str = "trajectory") -> "ArctanTrajectory":
+    def from_dict(cls, data: dict[str, Any], prefix: str = "trajectory") -> ArctanTrajectory:
         """Build from the config schema ``{x0, duration, moves: [{distance, steepness, center}]}``."""
         if not isinstance(data, dict):
             raise ValueError(f"{prefix} must be a mapping; got {data!r}")
@@ -84,8 +84,7 @@ class ArctanTrajectory:
             "x0": self.x0,
             "duration": self.duration,
             "moves": [
-                {"distance": m.distance, "steepness": m.steepness, "center": m.center}
-                for m in self.moves
+                {"distance": m.distance, "steepness": m.steepness, "center": m.center} for m in self.moves
             ],
         }
 

@@ -38,7 +38,8 @@ built once in Python by the model class.
 
 from __future__ import annotations
 
-from typing import Callable, ClassVar, NamedTuple
+from collections.abc import Callable
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -92,8 +93,21 @@ class NatCoordModel:
     #: The compiled model functions.
     kernels: ClassVar[ModelKernels]
 
+    #: Names and units of quantities derived from q for tables and figures (e.g. a rope angle).
+    derived_names: ClassVar[tuple[str, ...]] = ()
+    derived_units: ClassVar[tuple[str, ...]] = ()
+
     params: np.ndarray
     mass_matrix: np.ndarray
+
+    def derived(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """Derived quantities of q (..., n), keyed by ``derived_names``."""
+        return {}
+
+    def analytical_reference(self, trajectory: Any, t: np.ndarray) -> Any:
+        """The exact inverse-dynamics trajectory (an object with arrays ``t``, ``q``, ``qdot``,
+        ``force`` (N, l) or (N,), ``lam`` and a float ``residual``) at times ``t``."""
+        raise NotImplementedError(f"{type(self).__name__} has no analytical reference")
 
     # ------------------------------------------------------------------ dimensions
     @property
@@ -145,8 +159,12 @@ class NatCoordModel:
         return {k: float(v) for k, v in zip(self.param_names, self.params)}
 
     # ------------------------------------------------------------------ batched accessors
-    def _map(self, kernel: Callable, arrays: list[tuple[np.ndarray, int, str]],
-             out_shape: tuple[int, ...]) -> np.ndarray:
+    def _map(
+        self,
+        kernel: Callable,
+        arrays: list[tuple[np.ndarray, int, str]],
+        out_shape: tuple[int, ...],
+    ) -> np.ndarray:
         flat = []
         batch_shape: tuple[int, ...] = ()
         for arr, width, label in arrays:
@@ -177,15 +195,14 @@ class NatCoordModel:
     def contraction(self, q: np.ndarray, lam: np.ndarray, u: np.ndarray) -> np.ndarray:
         """∂(Φ_qᵀ λ − H u)/∂q: (..., n), (..., m), (..., l) -> (..., n, n)."""
         return self._map(
-            self.kernels.contraction, [(q, self.n, "q"), (lam, self.m, "lam"), (u, self.l, "u")],
+            self.kernels.contraction,
+            [(q, self.n, "q"), (lam, self.m, "lam"), (u, self.l, "u")],
             (self.n, self.n),
         )
 
     def gen_force(self, q: np.ndarray, qdot: np.ndarray) -> np.ndarray:
         """Generalised applied force Q(q, q̇) without the input term: (..., n) -> (..., n)."""
-        return self._map(
-            self.kernels.gen_force, [(q, self.n, "q"), (qdot, self.n, "qdot")], (self.n,)
-        )
+        return self._map(self.kernels.gen_force, [(q, self.n, "q"), (qdot, self.n, "qdot")], (self.n,))
 
     def input_matrix(self, q: np.ndarray) -> np.ndarray:
         """Input matrix H(q): (..., n) -> (..., n, l)."""

@@ -82,6 +82,8 @@ def _input_matrix(q, p, out):
     out[2, 0] = 0.0
 
 
+_EPS_CACHE: dict[tuple, dict[str, np.ndarray]] = {}
+
 CARTPOLE_KERNELS = ModelKernels(
     phi=_phi,
     phi_q=_phi_q,
@@ -114,7 +116,13 @@ class CartPoleModel(NatCoordModel):
     num_constraints: ClassVar[int] = 1
     controlled: ClassVar[tuple[int, ...]] = (1,)
     param_names: ClassVar[tuple[str, ...]] = (
-        "m1", "m2", "L", "g", "viscous", "coulomb", "coulomb_smoothing",
+        "m1",
+        "m2",
+        "L",
+        "g",
+        "viscous",
+        "coulomb",
+        "coulomb_smoothing",
     )
     kernels: ClassVar[ModelKernels] = CARTPOLE_KERNELS
 
@@ -160,16 +168,37 @@ class CartPoleModel(NatCoordModel):
     def g(self) -> float:
         return float(self.params[_G])
 
-    def replace(self, **changes: float) -> "CartPoleModel":
+    def replace(self, **changes: float) -> CartPoleModel:
         """A copy with some parameters changed, e.g. ``model.replace(m2=1.3)``."""
         values = self.as_dict()
         unknown = set(changes) - set(values)
         if unknown:
-            raise ValueError(
-                f"unknown cart-pole parameter(s) {sorted(unknown)}; allowed: {list(values)}"
-            )
+            raise ValueError(f"unknown cart-pole parameter(s) {sorted(unknown)}; allowed: {list(values)}")
         values.update(changes)
         return CartPoleModel(**values)
+
+    #: Named quantities derived from q, for tables and figures (see :meth:`derived`).
+    derived_names: ClassVar[tuple[str, ...]] = ("psi",)
+    derived_units: ClassVar[tuple[str, ...]] = ("rad",)
+
+    def derived(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        """{"psi": rope angle [rad]} for q of shape (..., 3)."""
+        return {"psi": self.psi(q)}
+
+    def analytical_reference(self, trajectory, t: np.ndarray):
+        """The exact minimal-coordinate inverse dynamics at times t (see ``ctc_gym.reference``)."""
+        from ..reference import solve_reference
+
+        return solve_reference(self, trajectory, t)
+
+    def paper_epsilon_reference(self, trajectory, t: np.ndarray) -> dict[str, np.ndarray]:
+        """The paper's ε-regularised reference (for figures); cached per (model, trajectory, t)."""
+        from ..reference import epsilon_reference
+
+        key = (tuple(self.params), trajectory, float(t[0]), float(t[-1]), t.size)
+        if key not in _EPS_CACHE:
+            _EPS_CACHE[key] = epsilon_reference(self, trajectory, t)
+        return _EPS_CACHE[key]
 
     @staticmethod
     def psi(q: np.ndarray) -> np.ndarray:
