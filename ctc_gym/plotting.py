@@ -9,22 +9,10 @@ commanded and the applied force). For the cart-pole these are the paper's eight 
 from __future__ import annotations
 
 import os
-import tempfile
-from pathlib import Path
 
 import numpy as np
 
-
-def _save(fig, path: Path) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".png")
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=110)
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+from ._io import atomic_path
 
 
 def plot_case(result, path: str | os.PathLike) -> None:
@@ -101,8 +89,8 @@ def plot_case(result, path: str | os.PathLike) -> None:
             else:
                 ax.plot(t, y, style, lw=lw, label=label)
         if any(s[0] == "Fan_eps" for s in series):
-            # The raw ε-method ripple (±2 N) would swamp the panel: scale to the other curves.
-            ys = np.concatenate([c[s[0]] for s in series if s[0] in c and s[0] != "Fan_eps"])
+            # The ε-method ripple (±2 N) and its filter's edge transients would swamp the panel.
+            ys = np.concatenate([c[s[0]] for s in series if s[0] in c and not s[0].startswith("Fan_eps")])
             lo, hi = float(np.min(ys)), float(np.max(ys))
             pad = 0.15 * (hi - lo) + 1e-9
             ax.set_ylim(lo - pad, hi + pad)
@@ -123,5 +111,6 @@ def plot_case(result, path: str | os.PathLike) -> None:
         fontsize=11,
     )
     fig.tight_layout()
-    _save(fig, Path(path))
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     plt.close(fig)

@@ -8,9 +8,9 @@ panels) and the metrics into ``reproduce.json``. Nothing here depends on which m
 
 from __future__ import annotations
 
+import io
 import json
 import os
-import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from ._io import atomic_write_text
 from .config import Config
 
 #: The two paper cases, in the repository's configs/ folder.
@@ -148,34 +149,19 @@ def simulate(config: Config, epsilon_reference: bool = False) -> CaseResult:
 
 
 # ---------------------------------------------------------------------------- output files
-def _atomic_write(path: Path, write) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8", newline="") as fh:
-            write(fh)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-
-
 def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
     """Write columns (name -> (N,) array) as CSV with a header row, atomically."""
     names = list(columns)
     data = np.column_stack([np.asarray(columns[k], dtype=np.float64) for k in names])
-
-    def write(fh):
-        fh.write(",".join(names) + "\n")
-        np.savetxt(fh, data, delimiter=",", fmt="%.12g")
-
-    _atomic_write(path, write)
+    buf = io.StringIO()
+    buf.write(",".join(names) + "\n")
+    np.savetxt(buf, data, delimiter=",", fmt="%.12g")
+    atomic_write_text(path, buf.getvalue())
 
 
 def write_json(path: Path, payload: dict[str, Any]) -> None:
     """Write JSON atomically (a crash never leaves a half-written file)."""
-    _atomic_write(path, lambda fh: (json.dump(payload, fh, indent=2), fh.write("\n")))
+    atomic_write_text(path, json.dumps(payload, indent=2) + "\n")
 
 
 def format_table(results: list[CaseResult]) -> str:
