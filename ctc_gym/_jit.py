@@ -21,6 +21,7 @@ from collections.abc import Callable, Iterable
 from typing import Any
 
 from numba import njit
+from numba.core.dispatcher import Dispatcher
 
 _FILES_HASHED: dict[str, str] = {}
 
@@ -44,6 +45,29 @@ def source_tag(*objects: Any) -> str:
     return h.hexdigest()[:12]
 
 
+def _is_dispatcher(obj: Any) -> bool:
+    return isinstance(obj, Dispatcher)
+
+
+def _private_copy(disp: Dispatcher, tag: str, memo: dict[int, Dispatcher]) -> Dispatcher:
+    """A copy of ``disp`` compiled without the reference-counting runtime, calling private copies
+    of the dispatchers it uses in turn (see :func:`specialize`)."""
+    key = id(disp)
+    if key not in memo:
+        py = disp.py_func
+        env = dict(py.__globals__)
+        fn = types.FunctionType(py.__code__, env, py.__name__, py.__defaults__)
+        fn.__qualname__ = f"{py.__qualname__}__nonrt_{tag}"
+        fn.__module__ = py.__module__
+        inline = disp.targetoptions.get("inline", "never")
+        copy = njit(cache=True, _nrt=False, inline=inline)(fn)
+        memo[key] = copy
+        for name, val in list(env.items()):
+            if _is_dispatcher(val):
+                env[name] = _private_copy(val, tag, memo)
+    return memo[key]
+
+
 def specialize(
     module: types.ModuleType,
     names: Iterable[str],
@@ -55,11 +79,23 @@ def specialize(
 
     Returns a dict name -> numba dispatcher. The functions may call each other by name; those
     calls resolve to the specialised versions.
+
+    The kernels allocate nothing, so they are compiled without numba's reference-counting
+    runtime (``_nrt=False``): with it, every array passed to a helper costs two out-of-line
+    atomic reference-count calls, which made up most of a plant step. The numba functions they
+    call (model kernels, ``ctc_gym._linalg``) are compiled as private copies under the same
+    flags, so they never share compiled code with the copies that Python calls. Only the
+    ``parallel`` kernels (batch loops over ``prange``) keep the runtime, which numba's threading
+    layer needs.
     """
     names = list(names)
     parallel = set(parallel)
     env = dict(vars(module))
     env.update(bindings)
+    memo: dict[int, Dispatcher] = {}
+    for name, val in list(env.items()):
+        if _is_dispatcher(val):
+            env[name] = _private_copy(val, tag, memo)
     out: dict[str, Callable] = {}
     for name in names:
         template = getattr(module, name)
@@ -67,7 +103,7 @@ def specialize(
         fn.__qualname__ = f"{name}__{tag}"
         fn.__module__ = module.__name__
         fn.__doc__ = template.__doc__
-        disp = njit(cache=True, parallel=name in parallel)(fn)
+        disp = njit(cache=True, parallel=name in parallel, _nrt=name in parallel)(fn)
         env[name] = disp
         out[name] = disp
     return out

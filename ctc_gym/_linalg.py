@@ -130,20 +130,67 @@ def solve_inplace(a: np.ndarray, b: np.ndarray, piv: np.ndarray) -> bool:
 
 
 @njit(cache=True)
-def svd_solve(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Least-squares solution of ``a x = b`` by SVD, dropping only singular values below
-    ``n * eps * s_max`` (numerically zero). See PAPER_NOTES point 5: truncating more is unsafe
-    because the small singular values of the controller's Jacobian are physical."""
-    u, s, vt = np.linalg.svd(a)
-    n = s.shape[0]
-    tol = n * 2.220446049250313e-16 * s[0]
-    c = u.T @ b
+def svd_solve(a: np.ndarray, b: np.ndarray, v: np.ndarray, x: np.ndarray) -> None:
+    """Minimum-norm least-squares solution ``x`` of ``a x = b`` by a one-sided Jacobi SVD.
+
+    ``a`` (n, n) is overwritten (its columns become U Σ), ``v`` (n, n) is scratch (it becomes V).
+    Only singular values below n·eps·σ_max (numerically zero) are dropped: PAPER_NOTES point 5,
+    truncating more is unsafe because the small singular values of the controller's Jacobian
+    are physical. Allocates nothing.
+    """
+    n = a.shape[0]
     for i in range(n):
-        if s[i] > tol:
-            c[i] = c[i] / s[i]
-        else:
-            c[i] = 0.0
-    return vt.T @ c
+        for j in range(n):
+            v[i, j] = 1.0 if i == j else 0.0
+    eps = 2.220446049250313e-16
+    for _sweep in range(60):
+        rotated = False
+        for p in range(n - 1):
+            for q in range(p + 1, n):
+                alpha = 0.0
+                beta = 0.0
+                gamma = 0.0
+                for k in range(n):
+                    alpha += a[k, p] * a[k, p]
+                    beta += a[k, q] * a[k, q]
+                    gamma += a[k, p] * a[k, q]
+                if abs(gamma) <= eps * np.sqrt(alpha * beta) or gamma == 0.0:
+                    continue
+                rotated = True
+                zeta = (beta - alpha) / (2.0 * gamma)
+                t = (1.0 if zeta >= 0.0 else -1.0) / (abs(zeta) + np.sqrt(1.0 + zeta * zeta))
+                c = 1.0 / np.sqrt(1.0 + t * t)
+                s = c * t
+                for k in range(n):
+                    ap = a[k, p]
+                    aq = a[k, q]
+                    a[k, p] = c * ap - s * aq
+                    a[k, q] = s * ap + c * aq
+                    vp = v[k, p]
+                    vq = v[k, q]
+                    v[k, p] = c * vp - s * vq
+                    v[k, q] = s * vp + c * vq
+        if not rotated:
+            break
+    smax = 0.0
+    for j in range(n):
+        sj = 0.0
+        for k in range(n):
+            sj += a[k, j] * a[k, j]
+        smax = max(smax, np.sqrt(sj))
+    tol = n * eps * smax
+    for i in range(n):
+        x[i] = 0.0
+    for j in range(n):
+        s2 = 0.0
+        ub = 0.0
+        for k in range(n):
+            s2 += a[k, j] * a[k, j]
+            ub += a[k, j] * b[k]
+        if np.sqrt(s2) > tol:
+            coef = ub / s2  # (u_j · b) / σ_j with u_j = a_j / σ_j
+            for i in range(n):
+                x[i] += coef * v[i, j]
 
 
 # Small products written as loops into preallocated outputs: numba maps ``@`` onto BLAS, whose
@@ -198,12 +245,19 @@ def mmt(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
+def copy_into(src: np.ndarray, dst: np.ndarray) -> None:
+    """dst[:] = src for 1-D arrays, as a loop (a slice copy needs the allocator in numba)."""
+    for i in range(src.shape[0]):
+        dst[i] = src[i]
+
+
+@njit(cache=True, inline="always")
 def take(ws: np.ndarray, ofs: int, size: int):
     """A (size,) view of the workspace at ``ofs``, and the next offset (no allocation)."""
     return ws[ofs : ofs + size], ofs + size
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def take2(wm: np.ndarray, slot: int, rows: int, cols: int):
     """A (rows, cols) view of matrix slot ``slot`` of the 3-D workspace ``wm``, and the next slot.
 

@@ -39,6 +39,7 @@ from . import _linalg
 from ._jit import source_tag, specialize
 from ._linalg import (
     cond1_from_lu,
+    copy_into,
     lu_factor,
     lu_solve,
     mm,
@@ -120,7 +121,7 @@ def controller_kernels(k: ModelKernels, controlled: tuple[int, ...], n: int) -> 
 def workspace_shapes(n: int, m: int, l: int) -> tuple[tuple[int], tuple[int, int, int]]:  # noqa: E741
     """Shapes of the vector and matrix workspaces :func:`step` needs for a model (n, m, l)."""
     nw = n + m
-    return (5 * nw + 7 * n + m,), (10, nw, nw)
+    return (5 * nw + 7 * n + m,), (11, nw, nw)
 
 
 def assemble(qc, qu, out):
@@ -229,71 +230,69 @@ def reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, ws, wm):
             J[r4 + i, NU + j] = 0.0
 
 
-def _full_parts(z, yc, qm, vm, p, minv, kp, kd):
-    """Shared part of eqs. (20)-(21) evaluated at the full z = [q_u, y_u, u, λ] (allocates)."""
+def _full_parts(z, yc, qm, vm, p, minv, kp, kd, ws, wm):
+    """Shared part of eqs. (20)-(21) at the full z = [q_u, y_u, u, λ]: fills qd, yd, acc (in
+    ``ws``) and jac, hm (matrix slots 0, 1)."""
     n = qm.shape[0]
     nl = yc.shape[1]
     mm_ = z.shape[0] - 2 * NU - nl
-    qd = np.empty(n)
-    yd = np.empty(n)
+    qd, o = take(ws, 0, n)
+    yd, o = take(ws, o, n)
+    acc, o = take(ws, o, n)
+    f, o = take(ws, o, n)
+    tn, o = take(ws, o, n)
+    jac, s = take2(wm, 0, mm_, n)
+    hm, s = take2(wm, s, n, nl)
     assemble(yc[0], z[:NU], qd)
     assemble(yc[1], z[NU : 2 * NU], yd)
     u = z[2 * NU : 2 * NU + nl]
     lam = z[2 * NU + nl :]
-    jac = np.empty((mm_, n))
-    hm = np.empty((n, nl))
-    acc = np.empty(n)
-    desired_acceleration(qd, yd, u, lam, qm, vm, p, minv, kp, kd, jac, hm, np.empty(n), np.empty(n), acc)
-    return qd, yd, u, lam, jac, hm, acc
+    desired_acceleration(qd, yd, u, lam, qm, vm, p, minv, kp, kd, jac, hm, f, tn, acc)
 
 
-def full_residual(z, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h):
-    """F(z) of eq. (20) for z = [q_u, y_u, u, λ]; ``yc`` (3, l): q_cᵈ, y_cᵈ, ẏ_cᵈ."""
+def full_residual(z, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, ws, wm, out):
+    """F(z) of eq. (20) for z = [q_u, y_u, u, λ] into ``out``; ``yc`` (3, l): q_cᵈ, y_cᵈ, ẏ_cᵈ."""
+    n = qm.shape[0]
     nl = yc.shape[1]
-    qd, yd, u, lam, jac, hm, acc = _full_parts(z, yc, qm, vm, p, minv, kp, kd)
-    out = np.empty(z.shape[0])
-    out[:NU] = z[:NU] - qu_prev - h * z[NU : 2 * NU]
+    mm_ = z.shape[0] - 2 * NU - nl
+    _full_parts(z, yc, qm, vm, p, minv, kp, kd, ws, wm)
+    qd = ws[0:n]
+    acc = ws[2 * n : 3 * n]
+    ph = ws[5 * n : 5 * n + mm_]
     for i in range(NU):
+        out[i] = z[i] - qu_prev[i] - h * z[NU + i]
         out[NU + i] = z[NU + i] - yu_prev[i] - h * acc[UIDX[i]]
     for i in range(nl):
         out[2 * NU + i] = yc[2, i] - acc[CIDX[i]]
-    ph = np.empty(z.shape[0] - 2 * NU - nl)
     phi_f(qd, p, ph)
-    out[2 * NU + nl :] = ph
-    return out
+    for i in range(mm_):
+        out[2 * NU + nl + i] = ph[i]
 
 
-def full_jacobian(z, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h):
-    """J = ∂F/∂z of eq. (21), (2n − l + m) square."""
+def full_jacobian(z, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, ws, wm, J):
+    """J = ∂F/∂z of eq. (21), (2n − l + m) square, into ``J``."""
     n = qm.shape[0]
     nl = yc.shape[1]
-    qd, yd, u, lam, jac, hm, acc = _full_parts(z, yc, qm, vm, p, minv, kp, kd)
-    mm_ = lam.shape[0]
-    ma = np.empty((n, NU))
-    mb = np.empty((n, NU))
-    mh = np.empty((n, nl))
-    mjt = np.empty((n, mm_))
-    jacobian_blocks(
-        qd,
-        yd,
-        u,
-        lam,
-        p,
-        minv,
-        kp,
-        kd,
-        jac,
-        hm,
-        np.empty((n, n)),
-        np.empty((n, n)),
-        np.empty((n, n)),
-        ma,
-        mb,
-        mh,
-        mjt,
-    )
+    mm_ = z.shape[0] - 2 * NU - nl
+    _full_parts(z, yc, qm, vm, p, minv, kp, kd, ws, wm)
+    qd = ws[0:n]
+    yd = ws[n : 2 * n]
+    u = z[2 * NU : 2 * NU + nl]
+    lam = z[2 * NU + nl :]
+    jac = wm[0, :mm_, :n]
+    hm = wm[1, :n, :nl]
+    dq, s = take2(wm, 2, n, n)
+    dv, s = take2(wm, s, n, n)
+    a, s = take2(wm, s, n, n)
+    ma, s = take2(wm, s, n, NU)
+    mb, s = take2(wm, s, n, NU)
+    mh, s = take2(wm, s, n, nl)
+    mjt, s = take2(wm, s, n, mm_)
+    jacobian_blocks(qd, yd, u, lam, p, minv, kp, kd, jac, hm, dq, dv, a, ma, mb, mh, mjt)
     nz = z.shape[0]
-    J = np.zeros((nz, nz))
+    for i in range(nz):
+        for j in range(nz):
+            J[i, j] = 0.0
     r2, r3, r4 = NU, 2 * NU, 2 * NU + nl
     for i in range(NU):
         ui = UIDX[i]
@@ -318,7 +317,6 @@ def full_jacobian(z, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h):
     for i in range(mm_):
         for j in range(NU):
             J[r4 + i, j] = jac[i, UIDX[j]]
-    return J
 
 
 def step(
@@ -351,6 +349,15 @@ def step(
     """
     nw = w.shape[0]
     nl = yc.shape[1]
+    finite = True
+    for i in range(qm.shape[0]):
+        finite = finite and np.isfinite(qm[i]) and np.isfinite(vm[i])
+    for r in range(3):
+        for i in range(nl):
+            finite = finite and np.isfinite(yc[r, i])
+    if not finite:  # refuse the measurement: nothing changes, the caller is told
+        stats[STAT_CONVERGED] = -1.0
+        return
     R, o = take(ws, 0, nw)
     J = wm[9, :nw, :nw]
     w0, o = take(ws, o, nw)
@@ -358,8 +365,8 @@ def step(
     dw, o = take(ws, o, nw)
     e, o = take(ws, o, nw)
     scratch = ws[o:]
-    w0[:] = w
-    best[:] = w
+    copy_into(w, w0)
+    copy_into(w, best)
     best_res = np.inf
     reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, scratch, wm)
     it = 0
@@ -376,7 +383,7 @@ def step(
                 res = r
         if res < best_res:  # False for NaN
             best_res = res
-            best[:] = w
+            copy_into(w, best)
         if it > 0 and res <= tol_res and step_size <= tol_step:
             converged = True
             break
@@ -390,7 +397,9 @@ def step(
             cond = cond1_from_lu(jn, J, iws, e)
         else:
             reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, scratch, wm)
-            dw[:] = svd_solve(J, -R)
+            for i in range(nw):
+                e[i] = -R[i]
+            svd_solve(J, e, wm[10, :nw, :nw], dw)
             svd_used = True
             cond = np.inf
         step_size = 0.0
@@ -403,10 +412,10 @@ def step(
         reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, scratch, wm)
     if not converged:
         if np.isfinite(best_res):
-            w[:] = best
+            copy_into(best, w)
             res = best_res
         else:
-            w[:] = w0
+            copy_into(w0, w)
             res = np.inf
     for i in range(NU):
         qu_prev[i] = qu_prev[i] + h * w[i]
@@ -532,6 +541,8 @@ class ComputedTorqueController:
         self._wm = np.zeros(wm_shape)
         self._iws = np.zeros(n + m, dtype=np.int64)
         self._is_reset = False
+        self._n_shape = (n,)
+        self._u_slice = slice(n - l, n)
 
     # ------------------------------------------------------------------ state
     def reset(self, q: np.ndarray, qdot: np.ndarray) -> None:
@@ -557,18 +568,21 @@ class ComputedTorqueController:
         """
         if not self._is_reset:
             raise RuntimeError("call reset(q, qdot) before the first step")
-        q, v = self._measurement(q, qdot)
-        yc = np.asarray(desired, dtype=np.float64)
-        if yc.shape == (3,) and self.model.l == 1:
-            yc = yc.reshape(3, 1)
-        if yc.shape != (3, self.model.l) or not np.all(np.isfinite(yc)):
-            raise ValueError(f"desired must be a finite (3, {self.model.l}) array; got {yc!r}")
-        self._yc[:] = yc
+        q = np.ascontiguousarray(q, dtype=np.float64)
+        v = np.ascontiguousarray(qdot, dtype=np.float64)
+        yc = np.ascontiguousarray(desired, dtype=np.float64)
+        if q.shape != self._n_shape or v.shape != self._n_shape:
+            raise ValueError(f"q and qdot must each have shape {self._n_shape}; got {q.shape}, {v.shape}")
+        if yc.shape != self._yc.shape:
+            if yc.shape == (3,) and self.model.l == 1:
+                yc = yc.reshape(3, 1)
+            else:
+                raise ValueError(f"desired must have shape {self._yc.shape}; got {yc.shape}")
         self._k.step(
             self._w,
             self._qu_prev,
             self._yu_prev,
-            self._yc,
+            yc,
             q,
             v,
             self._p,
@@ -586,7 +600,9 @@ class ComputedTorqueController:
             self._wm,
             self._iws,
         )
-        return self.u
+        if self._stats[STAT_CONVERGED] < 0.0:
+            raise ValueError("q, qdot and desired must be finite; the step was not taken")
+        return self._w[self._u_slice].copy()
 
     def _measurement(self, q: np.ndarray, qdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = self.model.n
@@ -600,8 +616,7 @@ class ComputedTorqueController:
     @property
     def u(self) -> np.ndarray:
         """Input of the last step (l,) [N]."""
-        nu = self.model.n - self.model.l
-        return self._w[nu : nu + self.model.l].copy()
+        return self._w[self._u_slice].copy()
 
     @property
     def lam(self) -> np.ndarray:
@@ -658,7 +673,9 @@ class ComputedTorqueController:
         qdot: np.ndarray,
     ) -> np.ndarray:
         """F(z) of eq. (20) (2n − l + m,) for explicit previous desired state and measurement."""
-        return self._k.full_residual(*self._full_args(z, qu_prev, yu_prev, desired, q, qdot))
+        out = np.empty(self.model.num_unknowns)
+        self._k.full_residual(*self._full_args(z, qu_prev, yu_prev, desired, q, qdot), out)
+        return out
 
     def full_jacobian(
         self,
@@ -670,7 +687,10 @@ class ComputedTorqueController:
         qdot: np.ndarray,
     ) -> np.ndarray:
         """J(z) = ∂F/∂z of eq. (21), (2n − l + m, 2n − l + m)."""
-        return self._k.full_jacobian(*self._full_args(z, qu_prev, yu_prev, desired, q, qdot))
+        nz = self.model.num_unknowns
+        out = np.empty((nz, nz))
+        self._k.full_jacobian(*self._full_args(z, qu_prev, yu_prev, desired, q, qdot), out)
+        return out
 
     def _full_args(self, z, qu_prev, yu_prev, desired, q, qdot):
         f = np.ascontiguousarray
@@ -687,4 +707,6 @@ class ComputedTorqueController:
             self.Kp,
             self.Kd,
             self.h,
+            np.empty_like(self._ws),
+            np.empty_like(self._wm),
         )

@@ -37,7 +37,7 @@ class PlantKernels(NamedTuple):
 # Model functions, bound per model by :func:`plant_kernels` (see ``ctc_gym._jit``).
 phi_f = phi_q_f = gamma_f = gen_force_f = input_matrix_f = None
 
-_KERNEL_NAMES = ("accel", "step", "step_batch", "project", "residuals")
+_KERNEL_NAMES = ("accel_into", "accel", "step", "step_batch", "project", "residuals")
 
 _CACHE: dict[int, PlantKernels] = {}
 
@@ -55,7 +55,7 @@ def plant_kernels(k: ModelKernels) -> PlantKernels:
         }
         tag = source_tag(sys.modules[__name__], _linalg, *bindings.values())
         fns = specialize(sys.modules[__name__], _KERNEL_NAMES, bindings, tag, parallel=("step_batch",))
-        _CACHE[key] = PlantKernels(**fns)
+        _CACHE[key] = PlantKernels(**{f: fns[f] for f in PlantKernels._fields})
     return _CACHE[key]
 
 
@@ -75,13 +75,26 @@ def accel(q, v, u, p, minv, alpha, beta, ws, wm, iws, qdd, lam):
     l = u.shape[0]  # noqa: E741
     force, o = take(ws, 0, n)
     minv_f, o = take(ws, o, n)
+    rhs, o = take(ws, o, m)
+    t1, o = take(ws, o, m)
+    t2, o = take(ws, o, m)
     hm, s = take2(wm, 0, n, l)
     jac, s = take2(wm, s, m, n)
     minv_jt, s = take2(wm, s, n, m)
     schur, s = take2(wm, s, m, m)
-    rhs, o = take(ws, o, m)
-    t1, o = take(ws, o, m)
-    t2, o = take(ws, o, m)
+    accel_into(
+        q, v, u, p, minv, alpha, beta, force, minv_f, rhs, t1, t2, hm, jac, minv_jt, schur, iws, qdd, lam
+    )
+
+
+def accel_into(
+    q, v, u, p, minv, alpha, beta, force, minv_f, rhs, t1, t2, hm, jac, minv_jt, schur, iws, qdd, lam
+):
+    """:func:`accel` with its scratch arrays given one by one, so that a caller evaluating it
+    many times creates the views once (each view costs numba two reference-count calls)."""
+    n = q.shape[0]
+    m = lam.shape[0]
+    l = u.shape[0]  # noqa: E741
     gen_force_f(q, v, p, force)
     input_matrix_f(q, p, hm)
     for i in range(n):  # force += H u
@@ -106,12 +119,15 @@ def accel(q, v, u, p, minv, alpha, beta, ws, wm, iws, qdd, lam):
         qdd[i] = minv_f[i] - qdd[i]
 
 
-def step(q, v, u, p, minv, alpha, beta, dt, nsub, ws, wm, iws):
-    """Advance (q, v) in place by ``nsub`` RK4 steps of ``dt / nsub`` with u held constant.
+def step(q, v, u, umax, applied, p, minv, alpha, beta, dt, nsub, ws, wm, iws):
+    """Clip u to ±umax into ``applied``, then advance (q, v) in place by ``nsub`` RK4 steps of
+    ``dt / nsub`` with ``applied`` held constant (zero-order hold). Returns whether u was clipped.
 
     ``ws``, ``wm``: float scratch of the shapes :func:`workspace_shapes` gives; ``iws``: int (m,).
     """
     n = q.shape[0]
+    m = iws.shape[0]
+    l = u.shape[0]  # noqa: E741
     q2, o = take(ws, 0, n)
     v2, o = take(ws, o, n)
     q3, o = take(ws, o, n)
@@ -122,86 +138,206 @@ def step(q, v, u, p, minv, alpha, beta, dt, nsub, ws, wm, iws):
     a2, o = take(ws, o, n)
     a3, o = take(ws, o, n)
     a4, o = take(ws, o, n)
-    lam, o = take(ws, o, iws.shape[0])
-    scratch = ws[o:]
+    lam, o = take(ws, o, m)
+    force, o = take(ws, o, n)
+    minv_f, o = take(ws, o, n)
+    rhs, o = take(ws, o, m)
+    t1, o = take(ws, o, m)
+    t2, o = take(ws, o, m)
+    hm, s = take2(wm, 0, n, l)
+    jac, s = take2(wm, s, m, n)
+    minv_jt, s = take2(wm, s, n, m)
+    schur, s = take2(wm, s, m, m)
+    saturated = False
+    for j in range(l):
+        a = min(max(u[j], -umax[j]), umax[j])
+        saturated = saturated or a != u[j]
+        applied[j] = a
     hs = dt / nsub
     for _ in range(nsub):
-        accel(q, v, u, p, minv, alpha, beta, scratch, wm, iws, a1, lam)
+        accel_into(
+            q,
+            v,
+            applied,
+            p,
+            minv,
+            alpha,
+            beta,
+            force,
+            minv_f,
+            rhs,
+            t1,
+            t2,
+            hm,
+            jac,
+            minv_jt,
+            schur,
+            iws,
+            a1,
+            lam,
+        )
         for i in range(n):
             q2[i] = q[i] + 0.5 * hs * v[i]
             v2[i] = v[i] + 0.5 * hs * a1[i]
-        accel(q2, v2, u, p, minv, alpha, beta, scratch, wm, iws, a2, lam)
+        accel_into(
+            q2,
+            v2,
+            applied,
+            p,
+            minv,
+            alpha,
+            beta,
+            force,
+            minv_f,
+            rhs,
+            t1,
+            t2,
+            hm,
+            jac,
+            minv_jt,
+            schur,
+            iws,
+            a2,
+            lam,
+        )
         for i in range(n):
             q3[i] = q[i] + 0.5 * hs * v2[i]
             v3[i] = v[i] + 0.5 * hs * a2[i]
-        accel(q3, v3, u, p, minv, alpha, beta, scratch, wm, iws, a3, lam)
+        accel_into(
+            q3,
+            v3,
+            applied,
+            p,
+            minv,
+            alpha,
+            beta,
+            force,
+            minv_f,
+            rhs,
+            t1,
+            t2,
+            hm,
+            jac,
+            minv_jt,
+            schur,
+            iws,
+            a3,
+            lam,
+        )
         for i in range(n):
             q4[i] = q[i] + hs * v3[i]
             v4[i] = v[i] + hs * a3[i]
-        accel(q4, v4, u, p, minv, alpha, beta, scratch, wm, iws, a4, lam)
+        accel_into(
+            q4,
+            v4,
+            applied,
+            p,
+            minv,
+            alpha,
+            beta,
+            force,
+            minv_f,
+            rhs,
+            t1,
+            t2,
+            hm,
+            jac,
+            minv_jt,
+            schur,
+            iws,
+            a4,
+            lam,
+        )
         for i in range(n):
             q[i] += hs / 6.0 * (v[i] + 2.0 * v2[i] + 2.0 * v3[i] + v4[i])
             v[i] += hs / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i])
+    return saturated
 
 
-def step_batch(qs, vs, us, ps, minvs, alpha, beta, dt, nsub, wss, wms, iwss):
-    """:func:`step` over a batch: qs, vs (B, n); us (B, l); ps (B, P); minvs (B, n, n);
-    scratch wss, wms, iwss with a leading batch axis."""
+def step_batch(qs, vs, us, umax, applied, saturated, ps, minvs, alpha, beta, dt, nsub, wss, wms, iwss):
+    """:func:`step` over a batch: qs, vs (B, n); us, applied (B, l); umax (l,); saturated (B,)
+    bool out; ps (B, P); minvs (B, n, n); scratch wss, wms, iwss with a leading batch axis."""
     for b in prange(qs.shape[0]):
-        step(qs[b], vs[b], us[b], ps[b], minvs[b], alpha, beta, dt, nsub, wss[b], wms[b], iwss[b])
+        saturated[b] = step(
+            qs[b],
+            vs[b],
+            us[b],
+            umax,
+            applied[b],
+            ps[b],
+            minvs[b],
+            alpha,
+            beta,
+            dt,
+            nsub,
+            wss[b],
+            wms[b],
+            iwss[b],
+        )
 
 
-def project(q, v, p, minv, tol, max_iter, m):
+def project(q, v, p, minv, tol, max_iter, ws, wm, iws):
     """Project (q, v) in place onto φ(q) = 0, Φ_q q̇ = 0 along the M-metric (smallest
     kinetic-energy change). Returns the number of position iterations, or −1 on failure."""
     n = q.shape[0]
-    ph = np.empty(m)
-    jac = np.empty((m, n))
-    minv_jt = np.empty((n, m))
-    schur = np.empty((m, m))
-    dq = np.empty(n)
-    piv = np.empty(m, np.int64)
+    m = iws.shape[0]
+    ph, o = take(ws, 0, m)
+    dq, o = take(ws, o, n)
+    jac, s = take2(wm, 0, m, n)
+    minv_jt, s = take2(wm, s, n, m)
+    schur, s = take2(wm, s, m, m)
     it = 0
     while True:
         phi_f(q, p, ph)
-        if np.max(np.abs(ph)) <= tol:
+        worst = 0.0
+        for i in range(m):
+            worst = max(worst, abs(ph[i]))
+        if worst <= tol:
             break
-        if it >= max_iter:
+        if it >= max_iter or not np.isfinite(worst):
             return -1
         phi_q_f(q, p, jac)
         mmt(minv, jac, minv_jt)
         mm(jac, minv_jt, schur)
-        if not solve_inplace(schur, ph, piv):
+        if not solve_inplace(schur, ph, iws):
             return -1
         mv(minv_jt, ph, dq)
-        q -= dq
+        for i in range(n):
+            q[i] -= dq[i]
         it += 1
     phi_q_f(q, p, jac)
     mmt(minv, jac, minv_jt)
     mm(jac, minv_jt, schur)
     mv(jac, v, ph)
-    if not solve_inplace(schur, ph, piv):
+    if not solve_inplace(schur, ph, iws):
         return -1
     mv(minv_jt, ph, dq)
-    v -= dq
+    for i in range(n):
+        v[i] -= dq[i]
     return it
 
 
-def residuals(q, v, p, m):
+def residuals(q, v, p, ws, wm, iws):
     """Constraint residuals as distances: (max_i |φ_i| / |∇φ_i| [m], max_i |Φ_q,i q̇| / |∇φ_i|
     [m/s]) — to first order, how far q is from the constraint manifold and how fast it moves
     off it, whatever the scaling of φ."""
     n = q.shape[0]
-    ph = np.empty(m)
-    jac = np.empty((m, n))
+    m = iws.shape[0]
+    ph, o = take(ws, 0, m)
+    jac, s = take2(wm, 0, m, n)
     phi_f(q, p, ph)
     phi_q_f(q, p, jac)
     pos = 0.0
     vel = 0.0
     for i in range(m):
-        g = np.sqrt(np.sum(jac[i] * jac[i]))
+        g = 0.0
+        jv = 0.0
+        for j in range(n):
+            g += jac[i, j] * jac[i, j]
+            jv += jac[i, j] * v[j]
+        g = np.sqrt(g)
         pos = max(pos, abs(ph[i]) / g)
-        vel = max(vel, abs(np.sum(jac[i] * v)) / g)
+        vel = max(vel, abs(jv) / g)
     return pos, vel
 
 
@@ -254,6 +390,7 @@ class Plant:
         self._q = np.zeros(model.n)
         self._v = np.zeros(model.n)
         self._u = np.zeros(model.l)
+        self._applied = np.zeros(model.l)
         ws_shape, wm_shape = workspace_shapes(model.n, model.m, model.l)
         self._ws = np.zeros(ws_shape)
         self._wm = np.zeros(wm_shape)
@@ -284,7 +421,7 @@ class Plant:
             raise ValueError("initial state q, qdot must be finite")
         iters = 0
         if project:
-            iters = self._k.project(q, v, self._p, self._minv, 1e-14, 50, self.model.m)
+            iters = self._k.project(q, v, self._p, self._minv, 1e-14, 50, self._ws, self._wm, self._iws)
             if iters < 0:
                 raise ValueError("initial state could not be projected onto the constraints")
         self._q[:] = q
@@ -302,11 +439,14 @@ class Plant:
         Returns ``(u_applied, saturated)``.
         """
         self._u[:] = u
-        applied, saturated = self.saturate(self._u)
-        self._k.step(
+        if not np.isfinite(self._u).all():
+            raise ValueError(f"u must be finite; got {self._u.tolist()}")
+        saturated = self._k.step(
             self._q,
             self._v,
-            applied,
+            self._u,
+            self.force_limit,
+            self._applied,
             self._p,
             self._minv,
             self.alpha,
@@ -317,7 +457,7 @@ class Plant:
             self._wm,
             self._iws,
         )
-        return applied, saturated
+        return self._applied.copy(), bool(saturated)
 
     def acceleration(self, q: np.ndarray, qdot: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """q̈ (n,) [m/s²] and λ (m,) of eq. (25) at a given state and input (no saturation)."""
@@ -342,5 +482,5 @@ class Plant:
     def constraint_residuals(self) -> tuple[float, float]:
         """(position [m], velocity [m/s]) constraint residuals at the current state: the first-order
         distance of q from φ(q) = 0 and the speed of q̇ off it (|φ_i| / |∇φ_i|, |Φ_q,i q̇| / |∇φ_i|)."""
-        a, b = self._k.residuals(self._q, self._v, self._p, self.model.m)
+        a, b = self._k.residuals(self._q, self._v, self._p, self._ws, self._wm, self._iws)
         return float(a), float(b)
