@@ -91,7 +91,11 @@ class Config:
         non_negative("plant.beta", p["beta"])
         check_force_limit(p["force_limit"], model.l, "plant.force_limit")
         positive_int("plant.substeps", p["substeps"])
-        self.trajectory.time_grid(c["h"])  # duration must be a multiple of h
+        t = self.trajectory.time_grid(c["h"])  # duration must be a multiple of h
+        try:  # refuse, now, a trajectory without an oscillation-free analytical reference
+            model.analytical_reference(self.trajectory, t[:: max(1, t.size // 300)])
+        except NotImplementedError:
+            pass
 
     # ------------------------------------------------------------------ construction
     @classmethod
