@@ -1,3 +1,22 @@
-"""ctc-gym: computed-torque control of under-actuated systems in natural coordinates."""
+"""ctc-gym: computed-torque control of under-actuated systems in natural coordinates.
+
+Importing the package registers the Gymnasium environments ``CartPoleNatCoord-v0`` and
+``CartPoleNatCoordResidual-v0`` (``gymnasium.make("ctc_gym:CartPoleNatCoord-v0")`` imports it).
+"""
+
+from gymnasium.envs.registration import register, registry
 
 __version__ = "0.1.0"
+
+#: Control steps of the default 15 s task at h = 0.01 s.
+_DEFAULT_STEPS = 1500
+
+for _id, _entry, _vec in (
+    ("CartPoleNatCoord-v0", "ctc_gym.envs.cartpole:CartPoleNatCoordEnv",
+     "ctc_gym.envs.vector:make_vector"),
+    ("CartPoleNatCoordResidual-v0", "ctc_gym.envs.cartpole:CartPoleNatCoordResidualEnv",
+     "ctc_gym.envs.vector:make_residual_vector"),
+):
+    if _id not in registry:
+        register(id=_id, entry_point=_entry, vector_entry_point=_vec,
+                 max_episode_steps=_DEFAULT_STEPS)

@@ -24,6 +24,7 @@ from numba import njit
 from numba.core.dispatcher import Dispatcher
 
 _FILES_HASHED: dict[str, str] = {}
+_SPECIALIZED: set[int] = set()
 
 
 def _file_digest(path: str) -> str:
@@ -53,6 +54,8 @@ def _private_copy(disp: Dispatcher, tag: str, memo: dict[int, Dispatcher]) -> Di
     """A copy of ``disp`` compiled without the reference-counting runtime, calling private copies
     of the dispatchers it uses in turn (see :func:`specialize`)."""
     key = id(disp)
+    if key in _SPECIALIZED:  # already compiled without the runtime by specialize()
+        return disp
     if key not in memo:
         py = disp.py_func
         env = dict(py.__globals__)
@@ -106,4 +109,6 @@ def specialize(
         disp = njit(cache=True, parallel=name in parallel, _nrt=name in parallel)(fn)
         env[name] = disp
         out[name] = disp
+        if name not in parallel:
+            _SPECIALIZED.add(id(disp))
     return out

@@ -26,6 +26,7 @@ kernel (writes into the last argument(s))  output shape  meaning
 ``gen_force(q, v, p, out)``                (n,)         Q(q, q̇): gravity and friction, without H u
 ``gen_force_jac(q, v, p, dq, dv)``         (n, n) x 2   ∂Q/∂q and ∂Q/∂q̇ (zero for the paper's Q_g)
 ``input_matrix(q, p, out)``                (n, l)       H(q)
+``derived(q, p, out)``                     (d,)         named quantities of q (``derived_names``)
 =========================================  ===========  =========================================
 
 Kernels write every entry of their outputs (zeros included) and allocate nothing: the plant and
@@ -54,6 +55,7 @@ class ModelKernels(NamedTuple):
     gen_force: Callable
     gen_force_jac: Callable
     input_matrix: Callable
+    derived: Callable
 
 
 def _as_batch(x: np.ndarray, width: int, name: str) -> tuple[np.ndarray, tuple[int, ...]]:

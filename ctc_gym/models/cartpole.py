@@ -82,6 +82,11 @@ def _input_matrix(q, p, out):
     out[2, 0] = 0.0
 
 
+@njit(cache=True)
+def _derived(q, p, out):
+    out[0] = math.atan2(q[1] - q[0], -q[2])  # ψ
+
+
 _EPS_CACHE: dict[tuple, dict[str, np.ndarray]] = {}
 
 CARTPOLE_KERNELS = ModelKernels(
@@ -92,6 +97,7 @@ CARTPOLE_KERNELS = ModelKernels(
     gen_force=_gen_force,
     gen_force_jac=_gen_force_jac,
     input_matrix=_input_matrix,
+    derived=_derived,
 )
 
 

@@ -1,0 +1,507 @@
+"""What the single and the vector environments share: validated options, episode tables and a
+batch of simulation states stepped by one compiled call (``ctc_gym.envs._kernels``).
+"""
+
+from __future__ import annotations
+
+from collections import OrderedDict
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .._validation import finite_float, non_negative, positive, positive_int
+from ..config import SYSTEMS
+from ..controller import STAT_CONVERGED, STAT_ITERATIONS, STAT_RESIDUAL, controller_kernels
+from ..controller import workspace_shapes as ctrl_ws_shapes
+from ..models.base import NatCoordModel
+from ..plant import check_force_limit, plant_kernels
+from ..plant import workspace_shapes as plant_ws_shapes
+from ..trajectory import ArctanTrajectory, Move
+from . import _kernels as K
+
+TERMINATION_REASONS = {
+    K.TERM_NONFINITE: "non_finite_state",
+    K.TERM_CONSTRAINT: "constraint_violated",
+    K.TERM_TRACKING: "payload_off_path",
+}
+
+_KNOWN_KWARGS = (
+    "system", "model", "controller", "plant", "force_limit", "force_scale", "residual_scale",
+    "trajectory", "randomize_trajectory", "plant_params", "friction", "actuator_delay_steps",
+    "sensor_noise", "reward_weights", "preview_steps", "preview_dt", "max_tracking_error",
+    "max_constraint_residual", "render_mode",
+)
+_CONTROLLER_KEYS = {"Kp", "Kd", "h", "tol_residual", "tol_step", "max_iterations"}
+_PLANT_KEYS = {"alpha", "beta", "substeps"}
+_RANDOM_KEYS = ("distance", "steepness", "center")
+#: Ranges used when ``randomize_trajectory=True``.
+DEFAULT_RANDOMIZATION = {"distance": (0.5, 1.0), "steepness": (0.8, 1.5), "center": (4.0, 8.0)}
+
+
+def _mapping(name: str, value: Any, allowed: set[str] | tuple[str, ...]) -> dict[str, Any]:
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ValueError(f"{name} must be a mapping; got {value!r}")
+    unknown = set(value) - set(allowed)
+    if unknown:
+        raise ValueError(f"unknown key(s) {sorted(unknown)} in {name}; allowed: {sorted(allowed)}")
+    return dict(value)
+
+
+@dataclass(frozen=True)
+class EnvOptions:
+    """The validated constructor arguments of the environments (see the env docstring)."""
+
+    residual: bool
+    nominal: NatCoordModel
+    plant_model: NatCoordModel
+    Kp: np.ndarray
+    Kd: np.ndarray
+    h: float
+    tol_residual: float
+    tol_step: float
+    max_iterations: int
+    alpha: float
+    beta: float
+    substeps: int
+    force_limit: np.ndarray
+    force_scale: float
+    residual_scale: float
+    trajectory: ArctanTrajectory
+    randomize: dict[str, tuple[float, float]] | None
+    delay: int
+    noise_position: float
+    noise_velocity: float
+    reward_weights: np.ndarray
+    preview_offsets: np.ndarray
+    preview_dt: float
+    max_tracking_error: float
+    max_constraint_residual: float
+    render_mode: str | None
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def steps(self) -> int:
+        """Control steps per episode (duration / h)."""
+        return int(round(self.trajectory.duration / self.h))
+
+
+def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> EnvOptions:
+    """Validate the environment kwargs; raise ``ValueError`` naming the field on bad input."""
+    unknown = set(kwargs) - set(_KNOWN_KWARGS)
+    if unknown:
+        raise ValueError(f"unknown argument(s) {sorted(unknown)}; allowed: {sorted(_KNOWN_KWARGS)}")
+    system = kwargs.get("system", "cartpole")
+    if system not in SYSTEMS:
+        raise ValueError(f"system must be one of {sorted(SYSTEMS)}; got {system!r}")
+    cls = SYSTEMS[system]
+    model_kw = _mapping("model", kwargs.get("model"), cls.param_names)
+    nominal = cls(**model_kw, prefix="model")
+    plant_kw = dict(nominal.as_dict())
+    plant_kw.update(_mapping("plant_params", kwargs.get("plant_params"), cls.param_names))
+    friction = _mapping("friction", kwargs.get("friction"), ("viscous", "coulomb", "smoothing"))
+    for key, target in (("viscous", "viscous"), ("coulomb", "coulomb"),
+                        ("smoothing", "coulomb_smoothing")):
+        if key in friction:
+            if target not in plant_kw:
+                raise ValueError(f"friction.{key} is not a parameter of the {system} model")
+            plant_kw[target] = friction[key]
+    try:
+        plant_model = cls(**plant_kw, prefix="plant_params")
+    except ValueError as exc:
+        msg = str(exc)
+        for key, target in (("viscous", "viscous"), ("coulomb", "coulomb"),
+                            ("smoothing", "coulomb_smoothing")):
+            msg = msg.replace(f"plant_params.{target} ", f"friction.{key} ") if key in friction else msg
+        raise ValueError(msg) from None
+
+    ctrl = {"Kp": (8.0, 0.8, 0.8), "Kd": (20.0, 4.0, 4.0), "h": 0.01, "tol_residual": 1e-9,
+            "tol_step": 1e-9, "max_iterations": 20}
+    ctrl.update(_mapping("controller", kwargs.get("controller"), _CONTROLLER_KEYS))
+    from .._validation import gain_matrix
+
+    Kp = gain_matrix("controller.Kp", ctrl["Kp"], nominal.n, nominal.coordinate_names)
+    Kd = gain_matrix("controller.Kd", ctrl["Kd"], nominal.n, nominal.coordinate_names)
+    h = positive("controller.h", ctrl["h"])
+    plant = {"alpha": 5.0, "beta": 5.0, "substeps": 2}
+    plant.update(_mapping("plant", kwargs.get("plant"), _PLANT_KEYS))
+
+    traj_raw = kwargs.get("trajectory")
+    if isinstance(traj_raw, ArctanTrajectory):
+        trajectory = traj_raw
+    else:
+        trajectory = ArctanTrajectory.from_dict(traj_raw or {}, prefix="trajectory")
+    trajectory.time_grid(h)
+
+    randomize = kwargs.get("randomize_trajectory")
+    if randomize is True:
+        randomize = dict(DEFAULT_RANDOMIZATION)
+    elif randomize in (None, False):
+        randomize = None
+    else:
+        randomize = _mapping("randomize_trajectory", randomize, _RANDOM_KEYS)
+        filled = {}
+        for key in _RANDOM_KEYS:
+            rng = randomize.get(key, DEFAULT_RANDOMIZATION[key])
+            if not isinstance(rng, (list, tuple)) or len(rng) != 2:
+                raise ValueError(f"randomize_trajectory.{key} must be a [low, high] pair; got {rng!r}")
+            lo = finite_float(f"randomize_trajectory.{key}[0]", rng[0])
+            hi = finite_float(f"randomize_trajectory.{key}[1]", rng[1])
+            if hi < lo:
+                raise ValueError(f"randomize_trajectory.{key} must have low <= high; got {rng!r}")
+            filled[key] = (lo, hi)
+        if filled["steepness"][0] <= 0:
+            raise ValueError("randomize_trajectory.steepness must be > 0")
+        randomize = filled
+
+    delay = kwargs.get("actuator_delay_steps", 0)
+    if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 0:
+        raise ValueError(f"actuator_delay_steps must be an integer >= 0; got {delay!r}")
+    noise = _mapping("sensor_noise", kwargs.get("sensor_noise"), ("position", "velocity"))
+    weights = {"tracking": 1.0, "swing": 0.1, "effort": 0.01}
+    weights.update(_mapping("reward_weights", kwargs.get("reward_weights"), tuple(weights)))
+    for key, val in weights.items():
+        non_negative(f"reward_weights.{key}", val)
+    preview_steps = kwargs.get("preview_steps", 10)
+    if isinstance(preview_steps, bool) or not isinstance(preview_steps, (int, np.integer)) \
+            or preview_steps < 0:
+        raise ValueError(f"preview_steps must be an integer >= 0; got {preview_steps!r}")
+    preview_dt = positive("preview_dt", kwargs.get("preview_dt", 0.1))
+    stride = preview_dt / h
+    if abs(stride - round(stride)) > 1e-9 or round(stride) < 1:
+        raise ValueError(f"preview_dt ({preview_dt:g} s) must be a positive multiple of controller.h "
+                         f"({h:g} s)")
+    offsets = np.arange(1, int(preview_steps) + 1, dtype=np.int64) * int(round(stride))
+    render_mode = kwargs.get("render_mode")
+    if render_mode is not None and render_mode not in render_modes:
+        raise ValueError(f"render_mode must be None or one of {render_modes}; got {render_mode!r}")
+    opts = EnvOptions(
+        residual=residual,
+        nominal=nominal,
+        plant_model=plant_model,
+        Kp=Kp,
+        Kd=Kd,
+        h=h,
+        tol_residual=positive("controller.tol_residual", ctrl["tol_residual"]),
+        tol_step=positive("controller.tol_step", ctrl["tol_step"]),
+        max_iterations=positive_int("controller.max_iterations", ctrl["max_iterations"]),
+        alpha=non_negative("plant.alpha", plant["alpha"]),
+        beta=non_negative("plant.beta", plant["beta"]),
+        substeps=positive_int("plant.substeps", plant["substeps"]),
+        force_limit=check_force_limit(kwargs.get("force_limit"), nominal.l, "force_limit"),
+        force_scale=positive("force_scale", kwargs.get("force_scale", 10.0)),
+        residual_scale=positive("residual_scale", kwargs.get("residual_scale", 1.0)),
+        trajectory=trajectory,
+        randomize=randomize,
+        delay=int(delay),
+        noise_position=non_negative("sensor_noise.position", noise.get("position", 0.0)),
+        noise_velocity=non_negative("sensor_noise.velocity", noise.get("velocity", 0.0)),
+        reward_weights=np.array([weights["tracking"], weights["swing"], weights["effort"]]),
+        preview_offsets=offsets,
+        preview_dt=preview_dt,
+        max_tracking_error=positive("max_tracking_error", kwargs.get("max_tracking_error", 1.0)),
+        max_constraint_residual=positive("max_constraint_residual",
+                                         kwargs.get("max_constraint_residual", 1e-3)),
+        render_mode=render_mode,
+        kwargs=dict(kwargs),
+    )
+    if randomize is not None:  # the hardest corner must have a reference, or refuse now
+        corner = ArctanTrajectory(
+            x0=trajectory.x0, duration=trajectory.duration,
+            moves=(Move(max(abs(randomize["distance"][0]), abs(randomize["distance"][1])),
+                        randomize["steepness"][1], 0.5 * trajectory.duration),))
+        try:
+            episode_table(opts, corner)
+        except ValueError as exc:
+            raise ValueError(f"randomize_trajectory: the fastest move in the ranges is refused: {exc}"
+                             ) from None
+    else:
+        episode_table(opts, trajectory)  # refuses a trajectory without a reference
+    return opts
+
+
+def sample_trajectory(opts: EnvOptions, rng: np.random.Generator) -> ArctanTrajectory:
+    """A randomised one-move trajectory (3 uniform draws from ``rng``) or the fixed one."""
+    if opts.randomize is None:
+        return opts.trajectory
+    r = opts.randomize
+    draws = [float(rng.uniform(*r[key])) for key in _RANDOM_KEYS]
+    return ArctanTrajectory(x0=opts.trajectory.x0, duration=opts.trajectory.duration,
+                            moves=(Move(*draws),))
+
+
+# ---------------------------------------------------------------------------------- tables
+_TABLES: OrderedDict[tuple, dict[str, Any]] = OrderedDict()
+_TABLE_CACHE_SIZE = 64
+
+
+def layout(model: NatCoordModel) -> dict[str, slice]:
+    """Column slices of an episode-table row."""
+    n, l, d = model.n, model.l, len(model.derived_names)
+    o = 0
+    out = {}
+    for name, size in (("pos", l), ("vel", l), ("acc", l), ("q_ref", n), ("derived_ref", d),
+                       ("force_ref", l)):
+        out[name] = slice(o, o + size)
+        o += size
+    out["width"] = slice(0, o)
+    return out
+
+
+def episode_table(opts: EnvOptions, traj: ArctanTrajectory) -> dict[str, Any]:
+    """Per-instant table of desired path and analytical reference (of the simulated plant).
+
+    Rows k = 0 .. N + max(preview); the reference columns past N repeat the last instant. Also
+    the reference's initial state. Cached per (plant parameters, trajectory, h, preview).
+    """
+    pm = opts.plant_model
+    extra = int(opts.preview_offsets[-1]) if opts.preview_offsets.size else 0
+    key = (type(pm).__name__, tuple(pm.params), traj, opts.h, extra)
+    if key in _TABLES:
+        _TABLES.move_to_end(key)
+        return _TABLES[key]
+    N = int(round(traj.duration / opts.h))
+    t_all = np.arange(N + 1 + extra) * opts.h
+    ref = pm.analytical_reference(traj, t_all[: N + 1])
+    lay = layout(pm)
+    l = pm.l  # noqa: E741
+    tab = np.empty((N + 1 + extra, lay["width"].stop))
+    d = traj(t_all, 2)
+    d = d.reshape(3, l, -1) if d.ndim == 2 else d
+    tab[:, lay["pos"]] = d[0].T
+    tab[:, lay["vel"]] = d[1].T
+    tab[:, lay["acc"]] = d[2].T
+    qref = np.vstack([ref.q, np.repeat(ref.q[-1:], extra, axis=0)])
+    tab[:, lay["q_ref"]] = qref
+    der = pm.derived(qref)
+    for j, name in enumerate(pm.derived_names):
+        tab[:, lay["derived_ref"].start + j] = der[name]
+    force = np.asarray(ref.force).reshape(N + 1, l)
+    tab[:, lay["force_ref"]] = np.vstack([force, np.repeat(force[-1:], extra, axis=0)])
+    entry = {"table": tab, "q0": ref.q[0].copy(), "qdot0": ref.qdot[0].copy(), "steps": N,
+             "trajectory": traj}
+    _TABLES[key] = entry
+    while len(_TABLES) > _TABLE_CACHE_SIZE:
+        _TABLES.popitem(last=False)
+    return entry
+
+
+# ---------------------------------------------------------------------------------- batch
+class SimBatch:
+    """B simulation states (plant, controller, delay line, noise, table pointers) and their
+    step. ``B = 1`` backs the single environment, ``B = num_envs`` the vector environment."""
+
+    def __init__(self, opts: EnvOptions, num: int) -> None:
+        self.opts = opts
+        self.B = num
+        nom, pm = opts.nominal, opts.plant_model
+        n, m, l = nom.n, nom.m, nom.l  # noqa: E741
+        self.n, self.m, self.l = n, m, l
+        self.d = len(nom.derived_names)
+        self.pk = plant_kernels(pm.kernels)
+        self.ck = controller_kernels(nom.kernels, nom.controlled, n)
+        self.ek = K.env_kernels(nom.kernels, self.pk, self.ck, nom.controlled)
+        B = num
+        f = np.zeros
+        self.q, self.v = f((B, n)), f((B, n))
+        self.pp = np.tile(pm.params, (B, 1))
+        self.minvp = np.tile(pm.mass_inv, (B, 1, 1))
+        pws, pwm = plant_ws_shapes(n, m, l)
+        self.pws, self.pwm, self.piws = f((B,) + pws), f((B,) + pwm), f((B, m), dtype=np.int64)
+        cws, cwm = ctrl_ws_shapes(n, m, l)
+        self.cws, self.cwm, self.ciws = f((B,) + cws), f((B,) + cwm), f((B, n + m), dtype=np.int64)
+        self.w, self.qu_prev, self.yu_prev = f((B, n + m)), f((B, n - l)), f((B, n - l))
+        self.qdes, self.ydes, self.stats = f((B, n)), f((B, n)), f((B, 5))
+        self.pn = np.ascontiguousarray(nom.params)
+        self.minvn = np.ascontiguousarray(nom.mass_inv)
+        self.cmd, self.applied, self.uctc = f((B, l)), f((B, l)), f((B, l))
+        self.sat = f(B, dtype=np.bool_)
+        self.dbuf = f((B, max(opts.delay, 1), l))
+        self.dpos = f(B, dtype=np.int64)
+        self.mq, self.mv = f((B, n)), f((B, n))
+        self.noise_on = opts.noise_position > 0 or opts.noise_velocity > 0
+        rows = opts.steps + 1 + (int(opts.preview_offsets[-1]) if opts.preview_offsets.size else 0)
+        self.noise = f((B, rows, 2 * n)) if self.noise_on else f((B, 1, 2 * n))
+        self.kstep = f(B, dtype=np.int64)
+        self.pidx = f(B, dtype=np.int64)
+        self.tables: list[np.ndarray] = []
+        self._tab = f((1, rows, layout(nom)["width"].stop))
+        self.slot_of: dict[int, int] = {}
+        self.entries: list[dict[str, Any]] = [{} for _ in range(B)]
+        self.derived_tmp = f((B, self.d))
+        self.obs_dim = observation_size(opts)
+        self.obs = f((B, self.obs_dim))
+        self.act = f((B, l))
+        self.rew = f((B, 3))
+        self.cres = f(B)
+        self.term = f(B, dtype=np.int64)
+
+    # ------------------------------------------------------------------ pickling
+    def __getstate__(self) -> dict[str, Any]:
+        state = dict(self.__dict__)
+        for key in ("pk", "ck", "ek"):  # compiled kernels: rebuilt (from numba's cache) on load
+            state.pop(key)
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        nom, pm = self.opts.nominal, self.opts.plant_model
+        self.pk = plant_kernels(pm.kernels)
+        self.ck = controller_kernels(nom.kernels, nom.controlled, nom.n)
+        self.ek = K.env_kernels(nom.kernels, self.pk, self.ck, nom.controlled)
+
+    # ------------------------------------------------------------------ tables in one array
+    def _slot(self, entry: dict[str, Any]) -> int:
+        key = id(entry["table"])
+        if key not in self.slot_of:
+            in_use = {int(s) for s in self.pidx}
+            free = [s for k, s in self.slot_of.items() if s not in in_use]
+            if free:  # reuse a slot no env points at any more
+                slot = free[0]
+                self.slot_of = {k: s for k, s in self.slot_of.items() if s != slot}
+            else:
+                slot = len(self.slot_of)
+                if slot >= self._tab.shape[0]:
+                    grown = np.zeros((max(2 * self._tab.shape[0], slot + 1),) + self._tab.shape[1:])
+                    grown[: self._tab.shape[0]] = self._tab
+                    self._tab = grown
+            self._tab[slot] = entry["table"]
+            self.slot_of[key] = slot
+        return self.slot_of[key]
+
+    def reset_env(self, b: int, rng: np.random.Generator, trajectory: ArctanTrajectory | None) -> None:
+        """Start env b on a new episode; all randomness of the episode comes from ``rng``."""
+        opts = self.opts
+        traj = trajectory if trajectory is not None else sample_trajectory(opts, rng)
+        entry = episode_table(opts, traj)
+        self.entries[b] = entry
+        self.pidx[b] = -1
+        self.pidx[b] = self._slot(entry)
+        self.kstep[b] = 0
+        q, v = entry["q0"].copy(), entry["qdot0"].copy()
+        if self.pk.project(q, v, self.pp[b], self.minvp[b], 1e-14, 50, self.pws[b], self.pwm[b],
+                           self.piws[b]) < 0:
+            raise RuntimeError("initial state could not be projected onto the constraints")
+        self.q[b], self.v[b] = q, v
+        self.dbuf[b] = 0.0
+        self.dpos[b] = 0
+        if self.noise_on:
+            n = self.n
+            self.noise[b, :, :n] = rng.normal(0.0, opts.noise_position, size=(self.noise.shape[1], n))
+            self.noise[b, :, n:] = rng.normal(0.0, opts.noise_velocity, size=(self.noise.shape[1], n))
+        self.rew[b] = 0.0
+        self.term[b] = 0
+        self.sat[b] = False
+        self.applied[b] = 0.0
+        self.cres[b] = self.pk.residuals(self.q[b], self.v[b], self.pp[b], self.pws[b], self.pwm[b],
+                                         self.piws[b])[0]
+        mq = self.q[b] + (self.noise[b, 0, : self.n] if self.noise_on else 0.0)
+        mv = self.v[b] + (self.noise[b, 0, self.n:] if self.noise_on else 0.0)
+        self.ck.reset(self.w[b], self.qu_prev[b], self.yu_prev[b], mq, mv, opts.h)
+        self.stats[b] = 0.0
+        ok = self.ek.observe_one(
+            b, opts.residual, self.q, self.v, self.mq, self.mv, self.noise, self.noise_on,
+            self._tab, self.pidx, self.kstep, opts.steps, opts.preview_offsets, self.w,
+            self.qu_prev, self.yu_prev, self.qdes, self.ydes, self.stats, self.cws, self.cwm,
+            self.ciws, self.pn, self.minvn, opts.Kp, opts.Kd, opts.h, opts.tol_residual,
+            opts.tol_step, opts.max_iterations, self.uctc, self.derived_tmp, self.obs)
+        if not ok:
+            raise RuntimeError("the initial state is not finite")
+
+    def _args(self):
+        o = self.opts
+        return (self.act, o.residual, o.residual_scale, o.force_scale, o.force_limit, self.q,
+                self.v, self.pp, self.minvp, o.alpha, o.beta, o.h, o.substeps, self.pws, self.pwm,
+                self.piws, self.cmd, self.applied, self.sat, self.dbuf, self.dpos, self.mq, self.mv,
+                self.noise, self.noise_on, self._tab, self.pidx, self.kstep, o.steps,
+                o.preview_offsets, self.w, self.qu_prev, self.yu_prev, self.qdes, self.ydes,
+                self.stats, self.cws, self.cwm, self.ciws, self.pn, self.minvn, o.Kp, o.Kd,
+                o.tol_residual, o.tol_step, o.max_iterations, self.uctc, self.derived_tmp,
+                self.obs, o.reward_weights, self.rew, self.cres, self.term, o.max_tracking_error,
+                o.max_constraint_residual, o.delay, o.steps)
+
+    def step_one(self, b: int) -> None:
+        self.ek.step_one(b, *self._args())
+
+    def step_all(self, active: np.ndarray) -> None:
+        self.ek.step_batch(active, *self._args())
+
+    # ------------------------------------------------------------------ info helpers
+    def newton_stats(self, b: int) -> tuple[int, float, bool]:
+        s = self.stats[b]
+        return int(s[STAT_ITERATIONS]), float(s[STAT_RESIDUAL]), bool(s[STAT_CONVERGED] > 0)
+
+    def reference_row(self, b: int) -> np.ndarray:
+        k = min(int(self.kstep[b]), self.opts.steps)
+        return self._tab[self.pidx[b], k]
+
+
+def observation_size(opts: EnvOptions) -> int:
+    m = opts.nominal
+    n, l, d = m.n, m.l, len(m.derived_names)  # noqa: E741
+    size = 2 * n + 3 * l + 2 * l + d + 1 + opts.preview_offsets.size * l
+    if opts.residual:
+        size += l + 2 * n
+    return size
+
+
+def observation_labels(opts: EnvOptions) -> list[tuple[str, str]]:
+    """(name, unit) of each observation entry, in order."""
+    m = opts.nominal
+    names, units = m.coordinate_names, m.coordinate_units
+    ctrl = [names[c] for c in m.controlled]
+    out = [(f"{c} (measured)", u) for c, u in zip(names, units)]
+    out += [(f"d{c}/dt (measured)", f"{u}/s") for c, u in zip(names, units)]
+    out += [(f"{c}d (desired)", "m") for c in ctrl]
+    out += [(f"d{c}d/dt (desired)", "m/s") for c in ctrl]
+    out += [(f"d2{c}d/dt2 (desired)", "m/s^2") for c in ctrl]
+    out += [(f"{c} - {c}d (tracking error)", "m") for c in ctrl]
+    out += [(f"d({c} - {c}d)/dt", "m/s") for c in ctrl]
+    out += [(f"{d} (measured)", u) for d, u in zip(m.derived_names, m.derived_units)]
+    out += [("phase t/T", "1")]
+    for off in opts.preview_offsets:
+        out += [(f"{c}d(t + {off * opts.h:.2f} s) - {c}d(t) (preview)", "m") for c in ctrl]
+    if opts.residual:
+        out += [(f"{u} of the reference controller", "N") for u in m.input_names]
+        out += [(f"{c}d of the reference controller", u) for c, u in zip(names, units)]
+        out += [(f"d{c}d/dt of the reference controller", f"{u}/s") for c, u in zip(names, units)]
+    return out
+
+
+#: Bound of the unbounded observation entries (the episode ends long before they are reached).
+OBS_BOUND = 1e6
+
+
+def observation_space(opts: EnvOptions):
+    """The observation Box: ±OBS_BOUND, derived angles in [−π, π], phase in [0, 1]."""
+    from gymnasium import spaces
+
+    size = observation_size(opts)
+    low = np.full(size, -OBS_BOUND)
+    high = np.full(size, OBS_BOUND)
+    sl = observation_slices(opts)
+    for j, unit in enumerate(opts.nominal.derived_units):
+        if unit == "rad":
+            low[sl["derived"].start + j], high[sl["derived"].start + j] = -np.pi, np.pi
+    low[sl["phase"]], high[sl["phase"]] = 0.0, 1.0
+    return spaces.Box(low, high, dtype=np.float64)
+
+
+def observation_slices(opts: EnvOptions) -> dict[str, slice]:
+    """Named slices of the observation (used by the reference policy)."""
+    m = opts.nominal
+    n, l, d = m.n, m.l, len(m.derived_names)  # noqa: E741
+    o = 0
+    out = {}
+    for name, size in (("q", n), ("qdot", n), ("desired", 3 * l), ("error", l), ("error_rate", l),
+                       ("derived", d), ("phase", 1), ("preview", opts.preview_offsets.size * l)):
+        out[name] = slice(o, o + size)
+        o += size
+    if opts.residual:
+        for name, size in (("force_reference", l), ("q_des", n), ("qdot_des", n)):
+            out[name] = slice(o, o + size)
+            o += size
+    return out
+

@@ -1,0 +1,88 @@
+"""Drawing the cart-pole: cart, rope, payload, the desired payload position and a force arrow.
+
+pygame is imported lazily (``pip install "ctc-gym[render]"``); without it rendering raises
+``gymnasium.error.DependencyNotInstalled``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from gymnasium.error import DependencyNotInstalled
+
+WIDTH, HEIGHT = 600, 400
+SCALE = 180.0  # [pixels per metre]
+
+
+class CartPoleRenderer:
+    """Draws frames; the view follows the cart horizontally so long moves stay in view."""
+
+    def __init__(self, render_mode: str, fps: int) -> None:
+        try:
+            import pygame
+        except ImportError as exc:
+            raise DependencyNotInstalled(
+                'pygame is not installed; run `pip install "ctc-gym[render]"` (or `pip install pygame`)'
+            ) from exc
+        self.pygame = pygame
+        self.mode = render_mode
+        self.fps = fps
+        pygame.init()
+        if render_mode == "human":
+            pygame.display.init()
+            self.window = pygame.display.set_mode((WIDTH, HEIGHT))
+            pygame.display.set_caption("CartPoleNatCoord")
+        else:
+            self.window = None
+        self.surface = pygame.Surface((WIDTH, HEIGHT))
+        self.clock = pygame.time.Clock()
+        self.font = pygame.font.Font(None, 20)
+
+    def draw(self, q: np.ndarray, x2d: float, force: float, force_scale: float, t: float, L: float):
+        pg = self.pygame
+        surf = self.surface
+        surf.fill((255, 255, 255))
+        x1, x2, z2 = (float(v) for v in q[:3])
+        cx = 0.5 * (x1 + x2d)  # view centre [m]
+        rail_y = 110
+
+        def px(x: float, z: float) -> tuple[int, int]:
+            return int(WIDTH / 2 + (x - cx) * SCALE), int(rail_y - z * SCALE)
+
+        pg.draw.line(surf, (120, 120, 120), (0, rail_y), (WIDTH, rail_y), 2)
+        for k in range(-5, 6):  # metre ticks on the rail
+            tick = np.floor(cx) + k
+            x, _ = px(tick, 0.0)
+            pg.draw.line(surf, (180, 180, 180), (x, rail_y - 4), (x, rail_y + 4), 1)
+        cart = pg.Rect(0, 0, 60, 26)
+        cart.center = px(x1, 0.0)
+        pg.draw.rect(surf, (40, 70, 160), cart, border_radius=4)
+        # desired payload position: a dashed vertical line and a ring at rope depth
+        dx, _ = px(x2d, 0.0)
+        for y in range(rail_y + 10, HEIGHT - 20, 12):
+            pg.draw.line(surf, (0, 160, 0), (dx, y), (dx, y + 6), 2)
+        pg.draw.circle(surf, (0, 160, 0), px(x2d, -L), 14, 2)
+        pg.draw.line(surf, (60, 60, 60), px(x1, 0.0), px(x2, z2), 2)
+        pg.draw.circle(surf, (200, 60, 40), px(x2, z2), 11)
+        # force arrow on the cart, length proportional to F / force_scale
+        ax, ay = px(x1, 0.0)
+        length = int(np.clip(force / force_scale, -1.0, 1.0) * 120)
+        if length != 0:
+            tip = (ax + length, ay - 30)
+            pg.draw.line(surf, (230, 140, 0), (ax, ay - 30), tip, 4)
+            sgn = 1 if length > 0 else -1
+            pg.draw.polygon(surf, (230, 140, 0), [tip, (tip[0] - 10 * sgn, tip[1] - 6),
+                                                   (tip[0] - 10 * sgn, tip[1] + 6)])
+        text = f"t = {t:5.2f} s   F = {force:+.3f} N   x2 - x2d = {1e3 * (x2 - x2d):+.1f} mm"
+        surf.blit(self.font.render(text, True, (0, 0, 0)), (10, HEIGHT - 22))
+        if self.mode == "human":
+            self.window.blit(surf, (0, 0))
+            pg.event.pump()
+            pg.display.flip()
+            self.clock.tick(self.fps)
+            return None
+        return np.transpose(np.array(pg.surfarray.pixels3d(surf)), axes=(1, 0, 2)).copy()
+
+    def close(self) -> None:
+        if self.window is not None:
+            self.pygame.display.quit()
+        self.pygame.quit()
