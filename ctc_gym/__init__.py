@@ -12,11 +12,12 @@ __version__ = "0.1.0"
 _DEFAULT_STEPS = 1500
 
 for _id, _entry, _vec in (
-    ("CartPoleNatCoord-v0", "ctc_gym.envs.cartpole:CartPoleNatCoordEnv",
-     "ctc_gym.envs.vector:make_vector"),
-    ("CartPoleNatCoordResidual-v0", "ctc_gym.envs.cartpole:CartPoleNatCoordResidualEnv",
-     "ctc_gym.envs.vector:make_residual_vector"),
+    ("CartPoleNatCoord-v0", "ctc_gym.envs.cartpole:CartPoleNatCoordEnv", "ctc_gym.envs.vector:make_vector"),
+    (
+        "CartPoleNatCoordResidual-v0",
+        "ctc_gym.envs.cartpole:CartPoleNatCoordResidualEnv",
+        "ctc_gym.envs.vector:make_residual_vector",
+    ),
 ):
     if _id not in registry:
-        register(id=_id, entry_point=_entry, vector_entry_point=_vec,
-                 max_episode_steps=_DEFAULT_STEPS)
+        register(id=_id, entry_point=_entry, vector_entry_point=_vec, max_episode_steps=_DEFAULT_STEPS)

@@ -30,8 +30,7 @@ class ComputedTorquePolicy:
         base = getattr(env, "unwrapped", env)
         opts = getattr(base, "options", None)
         if opts is None or not hasattr(base, "obs_slices"):
-            raise ValueError("ComputedTorquePolicy needs a ctc-gym environment (got "
-                             f"{type(base).__name__})")
+            raise ValueError(f"ComputedTorquePolicy needs a ctc-gym environment (got {type(base).__name__})")
         self.options = opts
         self.slices = base.obs_slices
         model = opts.nominal
@@ -47,13 +46,19 @@ class ComputedTorquePolicy:
         self._qdes, self._ydes, self._stats = np.zeros(n), np.zeros(n), np.zeros(NUM_STATS)
         self._p = np.ascontiguousarray(model.params)
         self._minv = np.ascontiguousarray(model.mass_inv)
-        self.obs_dim = int(base.single_observation_space.shape[0]
-                           if hasattr(base, "single_observation_space")
-                           else base.observation_space.shape[0])
+        self.obs_dim = int(
+            base.single_observation_space.shape[0]
+            if hasattr(base, "single_observation_space")
+            else base.observation_space.shape[0]
+        )
 
-    def predict(self, observation: np.ndarray, state: np.ndarray | None = None,
-                episode_start: np.ndarray | None = None, deterministic: bool = True
-                ) -> tuple[np.ndarray, np.ndarray]:
+    def predict(
+        self,
+        observation: np.ndarray,
+        state: np.ndarray | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray]:
         obs = np.asarray(observation, dtype=np.float64)
         single = obs.ndim == 1
         obs = np.atleast_2d(obs)
@@ -65,8 +70,11 @@ class ComputedTorquePolicy:
             starts = np.ones(B, dtype=bool)
         else:
             state = np.array(state, dtype=np.float64, copy=True).reshape(B, self.state_size)
-            starts = (np.zeros(B, dtype=bool) if episode_start is None
-                      else np.asarray(episode_start, dtype=bool).reshape(B))
+            starts = (
+                np.zeros(B, dtype=bool)
+                if episode_start is None
+                else np.asarray(episode_start, dtype=bool).reshape(B)
+            )
         opts = self.options
         actions = np.zeros((B, self.l))
         sl = self.slices
@@ -78,14 +86,33 @@ class ComputedTorquePolicy:
             yc = np.ascontiguousarray(obs[b, sl["desired"]].reshape(3, self.l))
             row = state[b]
             w = row[: self.nw]
-            qu_prev = row[self.nw: self.nw + self.nu]
-            yu_prev = row[self.nw + self.nu:]
+            qu_prev = row[self.nw : self.nw + self.nu]
+            yu_prev = row[self.nw + self.nu :]
             if starts[b]:
                 self._k.reset(w, qu_prev, yu_prev, q, v, opts.h)
-            self._k.step(w, qu_prev, yu_prev, yc, q, v, self._p, self._minv, opts.Kp, opts.Kd,
-                         opts.h, opts.tol_residual, opts.tol_step, opts.max_iterations,
-                         self._qdes, self._ydes, self._stats, self._ws, self._wm, self._iws)
-            actions[b] = w[self.nu: self.nu + self.l] / opts.force_scale
+            self._k.step(
+                w,
+                qu_prev,
+                yu_prev,
+                yc,
+                q,
+                v,
+                self._p,
+                self._minv,
+                opts.Kp,
+                opts.Kd,
+                opts.h,
+                opts.tol_residual,
+                opts.tol_step,
+                opts.max_iterations,
+                self._qdes,
+                self._ydes,
+                self._stats,
+                self._ws,
+                self._wm,
+                self._iws,
+            )
+            actions[b] = w[self.nu : self.nu + self.l] / opts.force_scale
         if single:
             return actions[0], state
         return actions, state

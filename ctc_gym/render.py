@@ -70,8 +70,9 @@ class CartPoleRenderer:
             tip = (ax + length, ay - 30)
             pg.draw.line(surf, (230, 140, 0), (ax, ay - 30), tip, 4)
             sgn = 1 if length > 0 else -1
-            pg.draw.polygon(surf, (230, 140, 0), [tip, (tip[0] - 10 * sgn, tip[1] - 6),
-                                                   (tip[0] - 10 * sgn, tip[1] + 6)])
+            pg.draw.polygon(
+                surf, (230, 140, 0), [tip, (tip[0] - 10 * sgn, tip[1] - 6), (tip[0] - 10 * sgn, tip[1] + 6)]
+            )
         text = f"t = {t:5.2f} s   F = {force:+.3f} N   x2 - x2d = {1e3 * (x2 - x2d):+.1f} mm"
         surf.blit(self.font.render(text, True, (0, 0, 0)), (10, HEIGHT - 22))
         if self.mode == "human":

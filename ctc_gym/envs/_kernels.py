@@ -14,7 +14,8 @@ reference q (n), its derived quantities (d) and force (l).
 from __future__ import annotations
 
 import sys
-from typing import Callable, NamedTuple
+from collections.abc import Callable
+from typing import NamedTuple
 
 import numpy as np
 from numba import prange
@@ -55,10 +56,10 @@ def env_kernels(model_kernels, plant_k, ctrl_k, cidx: tuple[int, ...]) -> EnvKer
             "CIDX": np.array(cidx, dtype=np.int64),
         }
         module = sys.modules[__name__]
-        tag = source_tag(module, _linalg, model_kernels.derived, plant_k.step, ctrl_k.step,
-                         repr(tuple(cidx)))
-        fns = specialize(module, ("observe_one", "step_one", "step_batch"), bindings, tag,
-                         parallel=("step_batch",))
+        tag = source_tag(module, _linalg, model_kernels.derived, plant_k.step, ctrl_k.step, repr(tuple(cidx)))
+        fns = specialize(
+            module, ("observe_one", "step_one", "step_batch"), bindings, tag, parallel=("step_batch",)
+        )
         _CACHE[key] = EnvKernels(**fns)
     return _CACHE[key]
 
@@ -66,9 +67,41 @@ def env_kernels(model_kernels, plant_k, ctrl_k, cidx: tuple[int, ...]) -> EnvKer
 CIDX = np.zeros(0, dtype=np.int64)
 
 
-def observe_one(b, residual, q, v, mq, mv_, noise, use_noise, tab, pidx, kstep, nsteps,
-                preview, w, qu_prev, yu_prev, qdes, ydes, stats, cws, cwm, ciws, pn, minvn, kp, kd,
-                h, tol_r, tol_s, maxit, uctc, derived_tmp, obs):
+def observe_one(
+    b,
+    residual,
+    q,
+    v,
+    mq,
+    mv_,
+    noise,
+    use_noise,
+    tab,
+    pidx,
+    kstep,
+    nsteps,
+    preview,
+    w,
+    qu_prev,
+    yu_prev,
+    qdes,
+    ydes,
+    stats,
+    cws,
+    cwm,
+    ciws,
+    pn,
+    minvn,
+    kp,
+    kd,
+    h,
+    tol_r,
+    tol_s,
+    maxit,
+    uctc,
+    derived_tmp,
+    obs,
+):
     """Measure env b at its current instant, run the controller there (residual env), write obs.
 
     Returns False (and leaves ``obs[b]`` untouched) if the state is not finite.
@@ -88,8 +121,28 @@ def observe_one(b, residual, q, v, mq, mv_, noise, use_noise, tab, pidx, kstep, 
             mv_[b, i] += noise[b, k, n + i]
     yc = row[: 3 * nl].reshape((3, nl))
     if residual:
-        ctrl_step_f(w[b], qu_prev[b], yu_prev[b], yc, mq[b], mv_[b], pn, minvn, kp, kd, h, tol_r,
-                    tol_s, maxit, qdes[b], ydes[b], stats[b], cws[b], cwm[b], ciws[b])
+        ctrl_step_f(
+            w[b],
+            qu_prev[b],
+            yu_prev[b],
+            yc,
+            mq[b],
+            mv_[b],
+            pn,
+            minvn,
+            kp,
+            kd,
+            h,
+            tol_r,
+            tol_s,
+            maxit,
+            qdes[b],
+            ydes[b],
+            stats[b],
+            cws[b],
+            cwm[b],
+            ciws[b],
+        )
         for j in range(nl):
             uctc[b, j] = w[b, n - nl + j]
     o = 0
@@ -133,11 +186,66 @@ def observe_one(b, residual, q, v, mq, mv_, noise, use_noise, tab, pidx, kstep, 
     return True
 
 
-def step_one(b, act, residual, rscale, fscale, umax, q, v, pp, minvp, alpha, beta, h, nsub, pws,
-             pwm, piws, cmdbuf, applied, sat, dbuf, dpos, mq, mv_, noise, use_noise, tab, pidx, kstep,
-             nsteps, preview, w, qu_prev, yu_prev, qdes, ydes, stats, cws, cwm, ciws, pn, minvn,
-             kp, kd, tol_r, tol_s, maxit, uctc, derived_tmp, obs, weights, rew, cres, term,
-             max_err, max_res, ndelay, nref):
+def step_one(
+    b,
+    act,
+    residual,
+    rscale,
+    fscale,
+    umax,
+    q,
+    v,
+    pp,
+    minvp,
+    alpha,
+    beta,
+    h,
+    nsub,
+    pws,
+    pwm,
+    piws,
+    cmdbuf,
+    applied,
+    sat,
+    dbuf,
+    dpos,
+    mq,
+    mv_,
+    noise,
+    use_noise,
+    tab,
+    pidx,
+    kstep,
+    nsteps,
+    preview,
+    w,
+    qu_prev,
+    yu_prev,
+    qdes,
+    ydes,
+    stats,
+    cws,
+    cwm,
+    ciws,
+    pn,
+    minvn,
+    kp,
+    kd,
+    tol_r,
+    tol_s,
+    maxit,
+    uctc,
+    derived_tmp,
+    obs,
+    weights,
+    rew,
+    cres,
+    term,
+    max_err,
+    max_res,
+    ndelay,
+    nref,
+):
     """Apply the (validated, clipped) action of env b over [t_k, t_k + h] and observe at t_k+1.
 
     Writes applied force, saturation flag, reward terms (tracking, swing, effort), constraint
@@ -159,14 +267,47 @@ def step_one(b, act, residual, rscale, fscale, umax, q, v, pp, minvp, alpha, bet
             dbuf[b, p0, j] = cmd[j]
             cmd[j] = tmp
         dpos[b] = (p0 + 1) % ndelay
-    sat[b] = plant_step_f(q[b], v[b], cmd, umax, applied[b], pp[b], minvp[b], alpha, beta, h,
-                          nsub, pws[b], pwm[b], piws[b])
+    sat[b] = plant_step_f(
+        q[b], v[b], cmd, umax, applied[b], pp[b], minvp[b], alpha, beta, h, nsub, pws[b], pwm[b], piws[b]
+    )
     kstep[b] += 1
     pos_res, vel_res = residuals_f(q[b], v[b], pp[b], pws[b], pwm[b], piws[b])
     cres[b] = pos_res
-    finite = observe_one(b, residual, q, v, mq, mv_, noise, use_noise, tab, pidx, kstep, nsteps,
-                         preview, w, qu_prev, yu_prev, qdes, ydes, stats, cws, cwm, ciws, pn,
-                         minvn, kp, kd, h, tol_r, tol_s, maxit, uctc, derived_tmp, obs)
+    finite = observe_one(
+        b,
+        residual,
+        q,
+        v,
+        mq,
+        mv_,
+        noise,
+        use_noise,
+        tab,
+        pidx,
+        kstep,
+        nsteps,
+        preview,
+        w,
+        qu_prev,
+        yu_prev,
+        qdes,
+        ydes,
+        stats,
+        cws,
+        cwm,
+        ciws,
+        pn,
+        minvn,
+        kp,
+        kd,
+        h,
+        tol_r,
+        tol_s,
+        maxit,
+        uctc,
+        derived_tmp,
+        obs,
+    )
     k = kstep[b]
     row = tab[pidx[b], min(k, nref)]
     track = 0.0
@@ -201,16 +342,126 @@ def step_one(b, act, residual, rscale, fscale, umax, q, v, pp, minvp, alpha, bet
     term[b] = code
 
 
-def step_batch(active, act, residual, rscale, fscale, umax, q, v, pp, minvp, alpha, beta, h, nsub,
-               pws, pwm, piws, cmdbuf, applied, sat, dbuf, dpos, mq, mv_, noise, use_noise, tab, pidx,
-               kstep, nsteps, preview, w, qu_prev, yu_prev, qdes, ydes, stats, cws, cwm, ciws, pn,
-               minvn, kp, kd, tol_r, tol_s, maxit, uctc, derived_tmp, obs, weights, rew, cres,
-               term, max_err, max_res, ndelay, nref):
+def step_batch(
+    active,
+    act,
+    residual,
+    rscale,
+    fscale,
+    umax,
+    q,
+    v,
+    pp,
+    minvp,
+    alpha,
+    beta,
+    h,
+    nsub,
+    pws,
+    pwm,
+    piws,
+    cmdbuf,
+    applied,
+    sat,
+    dbuf,
+    dpos,
+    mq,
+    mv_,
+    noise,
+    use_noise,
+    tab,
+    pidx,
+    kstep,
+    nsteps,
+    preview,
+    w,
+    qu_prev,
+    yu_prev,
+    qdes,
+    ydes,
+    stats,
+    cws,
+    cwm,
+    ciws,
+    pn,
+    minvn,
+    kp,
+    kd,
+    tol_r,
+    tol_s,
+    maxit,
+    uctc,
+    derived_tmp,
+    obs,
+    weights,
+    rew,
+    cres,
+    term,
+    max_err,
+    max_res,
+    ndelay,
+    nref,
+):
     """:func:`step_one` for every env b with ``active[b]``, in parallel."""
     for b in prange(active.shape[0]):
         if active[b]:
-            step_one(b, act, residual, rscale, fscale, umax, q, v, pp, minvp, alpha, beta, h,
-                     nsub, pws, pwm, piws, cmdbuf, applied, sat, dbuf, dpos, mq, mv_, noise, use_noise,
-                     tab, pidx, kstep, nsteps, preview, w, qu_prev, yu_prev, qdes, ydes, stats,
-                     cws, cwm, ciws, pn, minvn, kp, kd, tol_r, tol_s, maxit, uctc, derived_tmp,
-                     obs, weights, rew, cres, term, max_err, max_res, ndelay, nref)
+            step_one(
+                b,
+                act,
+                residual,
+                rscale,
+                fscale,
+                umax,
+                q,
+                v,
+                pp,
+                minvp,
+                alpha,
+                beta,
+                h,
+                nsub,
+                pws,
+                pwm,
+                piws,
+                cmdbuf,
+                applied,
+                sat,
+                dbuf,
+                dpos,
+                mq,
+                mv_,
+                noise,
+                use_noise,
+                tab,
+                pidx,
+                kstep,
+                nsteps,
+                preview,
+                w,
+                qu_prev,
+                yu_prev,
+                qdes,
+                ydes,
+                stats,
+                cws,
+                cwm,
+                ciws,
+                pn,
+                minvn,
+                kp,
+                kd,
+                tol_r,
+                tol_s,
+                maxit,
+                uctc,
+                derived_tmp,
+                obs,
+                weights,
+                rew,
+                cres,
+                term,
+                max_err,
+                max_res,
+                ndelay,
+                nref,
+            )

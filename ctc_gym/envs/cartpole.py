@@ -105,13 +105,13 @@ class CartPoleNatCoordEnv(gym.Env):
     | argument | default | meaning |
     |---|---|---|
     | `model` | `{m1: 1, m2: 1, L: 1, g: 9.81}` | the controller's nominal model [kg, kg, m, m/s²] |
-    | `controller` | `{Kp: [8, .8, .8], Kd: [20, 4, 4], h: 0.01}` | gains [N/m, N·s/m], control period [s], Newton tolerances |
+    | `controller` | `{Kp: [8, .8, .8], Kd: [20, 4, 4], h: 0.01}` | gains [N/m, N·s/m], period [s] |
     | `plant` | `{alpha: 5, beta: 5, substeps: 2}` | Baumgarte parameters [1/s], RK4 sub-steps |
     | `force_limit` | `None` | saturation |F| ≤ F_max [N]; None = unbounded |
     | `force_scale` | 10.0 | N per unit action (plain env) |
     | `residual_scale` | 1.0 | N per unit action (residual env) |
-    | `trajectory` | `{x0: 0, duration: 15, moves: [{distance: 1, steepness: 1.5, center: 6}]}` | the desired path |
-    | `randomize_trajectory` | `None` | `True` or `{distance: [lo, hi], steepness: [lo, hi], center: [lo, hi]}`: one move drawn per reset (defaults 0.5–1 m, 0.8–1.5 1/s, 4–8 s); ranges the reference refuses raise |
+    | `trajectory` | `{x0: 0, duration: 15, moves: [{distance: 1, ...}]}` | desired path (config schema) |
+    | `randomize_trajectory` | `None` | `True` or `{distance: [lo, hi], steepness: .., center: ..}` (*) |
     | `plant_params` | `{}` | the simulated plant's own m1, m2, L, g where they differ from `model` |
     | `friction` | `{}` | `{viscous: N·s/m, coulomb: N, smoothing: m/s}` on the simulated cart |
     | `actuator_delay_steps` | 0 | the force commanded at step k is applied at step k + delay |
@@ -122,6 +122,8 @@ class CartPoleNatCoordEnv(gym.Env):
     | `max_constraint_residual` | 1e-3 m | termination bound |
     | `render_mode` | `None` | `"human"` or `"rgb_array"` |
 
+    (*) one move drawn uniformly per reset from the ranges (defaults 0.5–1 m, 0.8–1.5 1/s, 4–8 s);
+    ranges that include a move the analytical reference refuses raise at construction.
     Every invalid argument raises `ValueError` naming it. `reset(options={"trajectory": {...}})`
     sets the trajectory of one episode. All randomness comes from `self.np_random`.
 
@@ -141,8 +143,9 @@ class CartPoleNatCoordEnv(gym.Env):
     _residual = False
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
-        self.options = parse_options(self._residual, self.metadata["render_modes"],
-                                     render_mode=render_mode, **kwargs)
+        self.options = parse_options(
+            self._residual, self.metadata["render_modes"], render_mode=render_mode, **kwargs
+        )
         opts = self.options
         self.render_mode = render_mode
         self.metadata = dict(self.metadata, render_fps=int(round(1.0 / opts.h)))
@@ -156,12 +159,16 @@ class CartPoleNatCoordEnv(gym.Env):
         model = opts.nominal
         lay = layout(model)
         # (info key, column of the episode-table row) for the reference values reported in info
-        self._err_cols = [(f"{model.coordinate_names[c]}_error", c, lay["pos"].start + j)
-                          for j, c in enumerate(model.controlled)]
-        self._ref_cols = [(f"{model.coordinate_names[j]}_ref", lay["q_ref"].start + j)
-                          for j in model.uncontrolled]
-        self._ref_cols += [(f"{name}_ref", lay["derived_ref"].start + j)
-                           for j, name in enumerate(model.derived_names)]
+        self._err_cols = [
+            (f"{model.coordinate_names[c]}_error", c, lay["pos"].start + j)
+            for j, c in enumerate(model.controlled)
+        ]
+        self._ref_cols = [
+            (f"{model.coordinate_names[j]}_ref", lay["q_ref"].start + j) for j in model.uncontrolled
+        ]
+        self._ref_cols += [
+            (f"{name}_ref", lay["derived_ref"].start + j) for j, name in enumerate(model.derived_names)
+        ]
         self._force_ref_cols = lay["force_ref"]
         self._pos_col = lay["pos"].start
 
@@ -174,11 +181,18 @@ class CartPoleNatCoordEnv(gym.Env):
                 raise ValueError(f"reset options must be {{'trajectory': ...}}; got {options!r}")
             if "trajectory" in options:
                 raw = options["trajectory"]
-                traj = raw if isinstance(raw, ArctanTrajectory) else ArctanTrajectory.from_dict(
-                    dict(raw, duration=raw.get("duration", self.options.trajectory.duration)))
+                traj = (
+                    raw
+                    if isinstance(raw, ArctanTrajectory)
+                    else ArctanTrajectory.from_dict(
+                        dict(raw, duration=raw.get("duration", self.options.trajectory.duration))
+                    )
+                )
                 if abs(traj.duration - self.options.trajectory.duration) > 1e-12:
-                    raise ValueError("reset options: trajectory.duration must equal the env's "
-                                     f"({self.options.trajectory.duration:g} s)")
+                    raise ValueError(
+                        "reset options: trajectory.duration must equal the env's "
+                        f"({self.options.trajectory.duration:g} s)"
+                    )
         self._sim.reset_env(0, self.np_random, traj)
         self._needs_reset = False
         if self.render_mode == "human":
@@ -263,9 +277,13 @@ class CartPoleNatCoordEnv(gym.Env):
         sim = self._sim
         row = sim.reference_row(0)
         return self._renderer.draw(
-            q=sim.q[0], x2d=float(row[self._pos_col]), force=float(sim.applied[0, 0]),
-            force_scale=self.options.force_scale, t=float(sim.kstep[0]) * self.options.h,
-            L=self.options.plant_model.param("L"))
+            q=sim.q[0],
+            x2d=float(row[self._pos_col]),
+            force=float(sim.applied[0, 0]),
+            force_scale=self.options.force_scale,
+            t=float(sim.kstep[0]) * self.options.h,
+            L=self.options.plant_model.param("L"),
+        )
 
     def close(self) -> None:
         if self._renderer is not None:
@@ -274,8 +292,7 @@ class CartPoleNatCoordEnv(gym.Env):
 
 
 class CartPoleNatCoordResidualEnv(CartPoleNatCoordEnv):
-    __doc__ = (
-        """Residual-RL variant: the backward-Euler computed-torque controller of the paper runs
+    __doc__ = """Residual-RL variant: the backward-Euler computed-torque controller of the paper runs
     inside the environment on the measured state (with the nominal `model`), and the action is
     a normalised *residual* force added to the controller's before saturation:
     F = F_ctc + action · residual_scale (N, default 1 N). A zero action reproduces the reference
@@ -284,7 +301,5 @@ class CartPoleNatCoordResidualEnv(CartPoleNatCoordEnv):
     controller's force and desired state (indices 23–29).
 
     Everything else is as in :class:`CartPoleNatCoordEnv`, whose manual follows.
-    """
-        + (CartPoleNatCoordEnv.__doc__ or "")
-    )
+    """ + (CartPoleNatCoordEnv.__doc__ or "")
     _residual = True

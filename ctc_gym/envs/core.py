@@ -18,7 +18,7 @@ from ..models.base import NatCoordModel
 from ..plant import check_force_limit, plant_kernels
 from ..plant import workspace_shapes as plant_ws_shapes
 from ..trajectory import ArctanTrajectory, Move
-from . import _kernels as K
+from . import _kernels as K  # noqa: N812 - short name for the kernel module
 
 TERMINATION_REASONS = {
     K.TERM_NONFINITE: "non_finite_state",
@@ -27,10 +27,25 @@ TERMINATION_REASONS = {
 }
 
 _KNOWN_KWARGS = (
-    "system", "model", "controller", "plant", "force_limit", "force_scale", "residual_scale",
-    "trajectory", "randomize_trajectory", "plant_params", "friction", "actuator_delay_steps",
-    "sensor_noise", "reward_weights", "preview_steps", "preview_dt", "max_tracking_error",
-    "max_constraint_residual", "render_mode",
+    "system",
+    "model",
+    "controller",
+    "plant",
+    "force_limit",
+    "force_scale",
+    "residual_scale",
+    "trajectory",
+    "randomize_trajectory",
+    "plant_params",
+    "friction",
+    "actuator_delay_steps",
+    "sensor_noise",
+    "reward_weights",
+    "preview_steps",
+    "preview_dt",
+    "max_tracking_error",
+    "max_constraint_residual",
+    "render_mode",
 )
 _CONTROLLER_KEYS = {"Kp", "Kd", "h", "tol_residual", "tol_step", "max_iterations"}
 _PLANT_KEYS = {"alpha", "beta", "substeps"}
@@ -102,8 +117,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
     plant_kw = dict(nominal.as_dict())
     plant_kw.update(_mapping("plant_params", kwargs.get("plant_params"), cls.param_names))
     friction = _mapping("friction", kwargs.get("friction"), ("viscous", "coulomb", "smoothing"))
-    for key, target in (("viscous", "viscous"), ("coulomb", "coulomb"),
-                        ("smoothing", "coulomb_smoothing")):
+    for key, target in (("viscous", "viscous"), ("coulomb", "coulomb"), ("smoothing", "coulomb_smoothing")):
         if key in friction:
             if target not in plant_kw:
                 raise ValueError(f"friction.{key} is not a parameter of the {system} model")
@@ -112,13 +126,22 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         plant_model = cls(**plant_kw, prefix="plant_params")
     except ValueError as exc:
         msg = str(exc)
-        for key, target in (("viscous", "viscous"), ("coulomb", "coulomb"),
-                            ("smoothing", "coulomb_smoothing")):
+        for key, target in (
+            ("viscous", "viscous"),
+            ("coulomb", "coulomb"),
+            ("smoothing", "coulomb_smoothing"),
+        ):
             msg = msg.replace(f"plant_params.{target} ", f"friction.{key} ") if key in friction else msg
         raise ValueError(msg) from None
 
-    ctrl = {"Kp": (8.0, 0.8, 0.8), "Kd": (20.0, 4.0, 4.0), "h": 0.01, "tol_residual": 1e-9,
-            "tol_step": 1e-9, "max_iterations": 20}
+    ctrl = {
+        "Kp": (8.0, 0.8, 0.8),
+        "Kd": (20.0, 4.0, 4.0),
+        "h": 0.01,
+        "tol_residual": 1e-9,
+        "tol_step": 1e-9,
+        "max_iterations": 20,
+    }
     ctrl.update(_mapping("controller", kwargs.get("controller"), _CONTROLLER_KEYS))
     from .._validation import gain_matrix
 
@@ -165,14 +188,18 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
     for key, val in weights.items():
         non_negative(f"reward_weights.{key}", val)
     preview_steps = kwargs.get("preview_steps", 10)
-    if isinstance(preview_steps, bool) or not isinstance(preview_steps, (int, np.integer)) \
-            or preview_steps < 0:
+    if (
+        isinstance(preview_steps, bool)
+        or not isinstance(preview_steps, (int, np.integer))
+        or preview_steps < 0
+    ):
         raise ValueError(f"preview_steps must be an integer >= 0; got {preview_steps!r}")
     preview_dt = positive("preview_dt", kwargs.get("preview_dt", 0.1))
     stride = preview_dt / h
     if abs(stride - round(stride)) > 1e-9 or round(stride) < 1:
-        raise ValueError(f"preview_dt ({preview_dt:g} s) must be a positive multiple of controller.h "
-                         f"({h:g} s)")
+        raise ValueError(
+            f"preview_dt ({preview_dt:g} s) must be a positive multiple of controller.h ({h:g} s)"
+        )
     offsets = np.arange(1, int(preview_steps) + 1, dtype=np.int64) * int(round(stride))
     render_mode = kwargs.get("render_mode")
     if render_mode is not None and render_mode not in render_modes:
@@ -202,21 +229,30 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         preview_offsets=offsets,
         preview_dt=preview_dt,
         max_tracking_error=positive("max_tracking_error", kwargs.get("max_tracking_error", 1.0)),
-        max_constraint_residual=positive("max_constraint_residual",
-                                         kwargs.get("max_constraint_residual", 1e-3)),
+        max_constraint_residual=positive(
+            "max_constraint_residual", kwargs.get("max_constraint_residual", 1e-3)
+        ),
         render_mode=render_mode,
         kwargs=dict(kwargs),
     )
     if randomize is not None:  # the hardest corner must have a reference, or refuse now
         corner = ArctanTrajectory(
-            x0=trajectory.x0, duration=trajectory.duration,
-            moves=(Move(max(abs(randomize["distance"][0]), abs(randomize["distance"][1])),
-                        randomize["steepness"][1], 0.5 * trajectory.duration),))
+            x0=trajectory.x0,
+            duration=trajectory.duration,
+            moves=(
+                Move(
+                    max(abs(randomize["distance"][0]), abs(randomize["distance"][1])),
+                    randomize["steepness"][1],
+                    0.5 * trajectory.duration,
+                ),
+            ),
+        )
         try:
             episode_table(opts, corner)
         except ValueError as exc:
-            raise ValueError(f"randomize_trajectory: the fastest move in the ranges is refused: {exc}"
-                             ) from None
+            raise ValueError(
+                f"randomize_trajectory: the fastest move in the ranges is refused: {exc}"
+            ) from None
     else:
         episode_table(opts, trajectory)  # refuses a trajectory without a reference
     return opts
@@ -228,8 +264,7 @@ def sample_trajectory(opts: EnvOptions, rng: np.random.Generator) -> ArctanTraje
         return opts.trajectory
     r = opts.randomize
     draws = [float(rng.uniform(*r[key])) for key in _RANDOM_KEYS]
-    return ArctanTrajectory(x0=opts.trajectory.x0, duration=opts.trajectory.duration,
-                            moves=(Move(*draws),))
+    return ArctanTrajectory(x0=opts.trajectory.x0, duration=opts.trajectory.duration, moves=(Move(*draws),))
 
 
 # ---------------------------------------------------------------------------------- tables
@@ -242,8 +277,14 @@ def layout(model: NatCoordModel) -> dict[str, slice]:
     n, l, d = model.n, model.l, len(model.derived_names)
     o = 0
     out = {}
-    for name, size in (("pos", l), ("vel", l), ("acc", l), ("q_ref", n), ("derived_ref", d),
-                       ("force_ref", l)):
+    for name, size in (
+        ("pos", l),
+        ("vel", l),
+        ("acc", l),
+        ("q_ref", n),
+        ("derived_ref", d),
+        ("force_ref", l),
+    ):
         out[name] = slice(o, o + size)
         o += size
     out["width"] = slice(0, o)
@@ -280,8 +321,7 @@ def episode_table(opts: EnvOptions, traj: ArctanTrajectory) -> dict[str, Any]:
         tab[:, lay["derived_ref"].start + j] = der[name]
     force = np.asarray(ref.force).reshape(N + 1, l)
     tab[:, lay["force_ref"]] = np.vstack([force, np.repeat(force[-1:], extra, axis=0)])
-    entry = {"table": tab, "q0": ref.q[0].copy(), "qdot0": ref.qdot[0].copy(), "steps": N,
-             "trajectory": traj}
+    entry = {"table": tab, "q0": ref.q[0].copy(), "qdot0": ref.qdot[0].copy(), "steps": N, "trajectory": traj}
     _TABLES[key] = entry
     while len(_TABLES) > _TABLE_CACHE_SIZE:
         _TABLES.popitem(last=False)
@@ -381,8 +421,12 @@ class SimBatch:
         self.pidx[b] = self._slot(entry)
         self.kstep[b] = 0
         q, v = entry["q0"].copy(), entry["qdot0"].copy()
-        if self.pk.project(q, v, self.pp[b], self.minvp[b], 1e-14, 50, self.pws[b], self.pwm[b],
-                           self.piws[b]) < 0:
+        if (
+            self.pk.project(
+                q, v, self.pp[b], self.minvp[b], 1e-14, 50, self.pws[b], self.pwm[b], self.piws[b]
+            )
+            < 0
+        ):
             raise RuntimeError("initial state could not be projected onto the constraints")
         self.q[b], self.v[b] = q, v
         self.dbuf[b] = 0.0
@@ -395,32 +439,112 @@ class SimBatch:
         self.term[b] = 0
         self.sat[b] = False
         self.applied[b] = 0.0
-        self.cres[b] = self.pk.residuals(self.q[b], self.v[b], self.pp[b], self.pws[b], self.pwm[b],
-                                         self.piws[b])[0]
+        self.cres[b] = self.pk.residuals(
+            self.q[b], self.v[b], self.pp[b], self.pws[b], self.pwm[b], self.piws[b]
+        )[0]
         mq = self.q[b] + (self.noise[b, 0, : self.n] if self.noise_on else 0.0)
-        mv = self.v[b] + (self.noise[b, 0, self.n:] if self.noise_on else 0.0)
+        mv = self.v[b] + (self.noise[b, 0, self.n :] if self.noise_on else 0.0)
         self.ck.reset(self.w[b], self.qu_prev[b], self.yu_prev[b], mq, mv, opts.h)
         self.stats[b] = 0.0
         ok = self.ek.observe_one(
-            b, opts.residual, self.q, self.v, self.mq, self.mv, self.noise, self.noise_on,
-            self._tab, self.pidx, self.kstep, opts.steps, opts.preview_offsets, self.w,
-            self.qu_prev, self.yu_prev, self.qdes, self.ydes, self.stats, self.cws, self.cwm,
-            self.ciws, self.pn, self.minvn, opts.Kp, opts.Kd, opts.h, opts.tol_residual,
-            opts.tol_step, opts.max_iterations, self.uctc, self.derived_tmp, self.obs)
+            b,
+            opts.residual,
+            self.q,
+            self.v,
+            self.mq,
+            self.mv,
+            self.noise,
+            self.noise_on,
+            self._tab,
+            self.pidx,
+            self.kstep,
+            opts.steps,
+            opts.preview_offsets,
+            self.w,
+            self.qu_prev,
+            self.yu_prev,
+            self.qdes,
+            self.ydes,
+            self.stats,
+            self.cws,
+            self.cwm,
+            self.ciws,
+            self.pn,
+            self.minvn,
+            opts.Kp,
+            opts.Kd,
+            opts.h,
+            opts.tol_residual,
+            opts.tol_step,
+            opts.max_iterations,
+            self.uctc,
+            self.derived_tmp,
+            self.obs,
+        )
         if not ok:
             raise RuntimeError("the initial state is not finite")
 
     def _args(self):
         o = self.opts
-        return (self.act, o.residual, o.residual_scale, o.force_scale, o.force_limit, self.q,
-                self.v, self.pp, self.minvp, o.alpha, o.beta, o.h, o.substeps, self.pws, self.pwm,
-                self.piws, self.cmd, self.applied, self.sat, self.dbuf, self.dpos, self.mq, self.mv,
-                self.noise, self.noise_on, self._tab, self.pidx, self.kstep, o.steps,
-                o.preview_offsets, self.w, self.qu_prev, self.yu_prev, self.qdes, self.ydes,
-                self.stats, self.cws, self.cwm, self.ciws, self.pn, self.minvn, o.Kp, o.Kd,
-                o.tol_residual, o.tol_step, o.max_iterations, self.uctc, self.derived_tmp,
-                self.obs, o.reward_weights, self.rew, self.cres, self.term, o.max_tracking_error,
-                o.max_constraint_residual, o.delay, o.steps)
+        return (
+            self.act,
+            o.residual,
+            o.residual_scale,
+            o.force_scale,
+            o.force_limit,
+            self.q,
+            self.v,
+            self.pp,
+            self.minvp,
+            o.alpha,
+            o.beta,
+            o.h,
+            o.substeps,
+            self.pws,
+            self.pwm,
+            self.piws,
+            self.cmd,
+            self.applied,
+            self.sat,
+            self.dbuf,
+            self.dpos,
+            self.mq,
+            self.mv,
+            self.noise,
+            self.noise_on,
+            self._tab,
+            self.pidx,
+            self.kstep,
+            o.steps,
+            o.preview_offsets,
+            self.w,
+            self.qu_prev,
+            self.yu_prev,
+            self.qdes,
+            self.ydes,
+            self.stats,
+            self.cws,
+            self.cwm,
+            self.ciws,
+            self.pn,
+            self.minvn,
+            o.Kp,
+            o.Kd,
+            o.tol_residual,
+            o.tol_step,
+            o.max_iterations,
+            self.uctc,
+            self.derived_tmp,
+            self.obs,
+            o.reward_weights,
+            self.rew,
+            self.cres,
+            self.term,
+            o.max_tracking_error,
+            o.max_constraint_residual,
+            o.delay,
+            o.steps,
+        )
 
     def step_one(self, b: int) -> None:
         self.ek.step_one(b, *self._args())
@@ -495,8 +619,16 @@ def observation_slices(opts: EnvOptions) -> dict[str, slice]:
     n, l, d = m.n, m.l, len(m.derived_names)  # noqa: E741
     o = 0
     out = {}
-    for name, size in (("q", n), ("qdot", n), ("desired", 3 * l), ("error", l), ("error_rate", l),
-                       ("derived", d), ("phase", 1), ("preview", opts.preview_offsets.size * l)):
+    for name, size in (
+        ("q", n),
+        ("qdot", n),
+        ("desired", 3 * l),
+        ("error", l),
+        ("error_rate", l),
+        ("derived", d),
+        ("phase", 1),
+        ("preview", opts.preview_offsets.size * l),
+    ):
         out[name] = slice(o, o + size)
         o += size
     if opts.residual:
@@ -504,4 +636,3 @@ def observation_slices(opts: EnvOptions) -> dict[str, slice]:
             out[name] = slice(o, o + size)
             o += size
     return out
-

@@ -34,16 +34,21 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
     usual ``_key`` mask.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 100,
-                "autoreset_mode": AutoresetMode.NEXT_STEP}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 100, "autoreset_mode": AutoresetMode.NEXT_STEP}
 
-    def __init__(self, num_envs: int = 1, residual: bool = False,
-                 max_episode_steps: int | None = None, render_mode: str | None = None,
-                 **kwargs: Any) -> None:
+    def __init__(
+        self,
+        num_envs: int = 1,
+        residual: bool = False,
+        max_episode_steps: int | None = None,
+        render_mode: str | None = None,
+        **kwargs: Any,
+    ) -> None:
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be an integer >= 1; got {num_envs!r}")
-        self.options = parse_options(bool(residual), self.metadata["render_modes"],
-                                     render_mode=render_mode, **kwargs)
+        self.options = parse_options(
+            bool(residual), self.metadata["render_modes"], render_mode=render_mode, **kwargs
+        )
         opts = self.options
         self.num_envs = int(num_envs)
         self.render_mode = render_mode
@@ -65,18 +70,24 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         self._clipped = np.zeros(self.num_envs, dtype=bool)
         model = opts.nominal
         lay = layout(model)
-        self._err_cols = [(f"{model.coordinate_names[c]}_error", c, lay["pos"].start + j)
-                          for j, c in enumerate(model.controlled)]
-        self._ref_cols = [(f"{model.coordinate_names[j]}_ref", lay["q_ref"].start + j)
-                          for j in model.uncontrolled]
-        self._ref_cols += [(f"{name}_ref", lay["derived_ref"].start + j)
-                           for j, name in enumerate(model.derived_names)]
+        self._err_cols = [
+            (f"{model.coordinate_names[c]}_error", c, lay["pos"].start + j)
+            for j, c in enumerate(model.controlled)
+        ]
+        self._ref_cols = [
+            (f"{model.coordinate_names[j]}_ref", lay["q_ref"].start + j) for j in model.uncontrolled
+        ]
+        self._ref_cols += [
+            (f"{name}_ref", lay["derived_ref"].start + j) for j, name in enumerate(model.derived_names)
+        ]
         self._force_ref_cols = lay["force_ref"]
         self._renderer = None
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
-            seeds = list(seed) if isinstance(seed, (list, tuple)) else [seed + i for i in range(self.num_envs)]
+            seeds = (
+                list(seed) if isinstance(seed, (list, tuple)) else [seed + i for i in range(self.num_envs)]
+            )
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed list must have {self.num_envs} entries; got {len(seeds)}")
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
@@ -88,8 +99,13 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
                 raise ValueError(f"reset options must be {{'trajectory': ...}}; got {options!r}")
             if "trajectory" in options:
                 raw = options["trajectory"]
-                traj = raw if isinstance(raw, ArctanTrajectory) else ArctanTrajectory.from_dict(
-                    dict(raw, duration=raw.get("duration", self.options.trajectory.duration)))
+                traj = (
+                    raw
+                    if isinstance(raw, ArctanTrajectory)
+                    else ArctanTrajectory.from_dict(
+                        dict(raw, duration=raw.get("duration", self.options.trajectory.duration))
+                    )
+                )
         for i in range(self.num_envs):
             self._sim.reset_env(i, self._rngs[i], traj)
         self._autoreset[:] = False
@@ -172,10 +188,16 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         frames = []
         for i in range(self.num_envs):
             row = sim._tab[sim.pidx[i], min(int(sim.kstep[i]), self.options.steps)]
-            frames.append(self._renderer.draw(
-                q=sim.q[i], x2d=float(row[col]), force=float(sim.applied[i, 0]),
-                force_scale=self.options.force_scale, t=float(sim.kstep[i]) * self.options.h,
-                L=self.options.plant_model.param("L")))
+            frames.append(
+                self._renderer.draw(
+                    q=sim.q[i],
+                    x2d=float(row[col]),
+                    force=float(sim.applied[i, 0]),
+                    force_scale=self.options.force_scale,
+                    t=float(sim.kstep[i]) * self.options.h,
+                    L=self.options.plant_model.param("L"),
+                )
+            )
         return np.stack(frames)
 
     def close_extras(self, **kwargs: Any) -> None:
