@@ -26,7 +26,7 @@ class CartPoleRenderer:
         self.pygame = pygame
         self.mode = render_mode
         self.fps = fps
-        pygame.init()
+        pygame.font.init()
         if render_mode == "human":
             pygame.display.init()
             self.window = pygame.display.set_mode((WIDTH, HEIGHT))
@@ -86,4 +86,4 @@ class CartPoleRenderer:
     def close(self) -> None:
         if self.window is not None:
             self.pygame.display.quit()
-        self.pygame.quit()
+            self.window = None

@@ -1,0 +1,296 @@
+import os
+import pickle
+import subprocess
+import sys
+import warnings
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+import ctc_gym  # noqa: F401 - registers the ids
+from ctc_gym.envs import CartPoleNatCoordEnv, CartPoleNatCoordResidualEnv
+from ctc_gym.envs.vector import CartPoleNatCoordVectorEnv
+from ctc_gym.policies import ComputedTorquePolicy
+
+IDS = ["ctc_gym:CartPoleNatCoord-v0", "ctc_gym:CartPoleNatCoordResidual-v0"]
+SHORT = {"trajectory": {"duration": 2.0, "moves": [{"distance": 0.3, "steepness": 1.5, "center": 1.0}]}}
+HARD = dict(force_limit=0.3554, plant_params={"m2": 1.3}, friction={"viscous": 0.5, "coulomb": 0.05},
+            sensor_noise={"position": 1e-3, "velocity": 1e-2}, actuator_delay_steps=1)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_check_env_passes_without_warnings(env_id):
+    for mode in (None, "rgb_array", "human"):
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            check_env(gym.make(env_id, render_mode=mode).unwrapped, skip_render_check=mode is None)
+        assert [str(w.message) for w in caught] == []
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_same_seed_same_episode_and_different_seeds_differ(env_id):
+    def run(seed):
+        env = gym.make(env_id, randomize_trajectory=True, sensor_noise={"position": 1e-3}, **HARD_NO_NOISE)
+        obs, info = env.reset(seed=seed)
+        rng = np.random.default_rng(0)
+        out = [obs]
+        for _ in range(200):
+            obs, r, te, tr, _ = env.step(rng.uniform(-0.2, 0.2, size=1))
+            out.append(np.append(obs, r))
+        return info["trajectory"], np.concatenate(out)
+
+    HARD_NO_NOISE = {"force_limit": 0.3554}
+    t1, a = run(7)
+    t2, b = run(7)
+    t3, c = run(8)
+    assert t1 == t2 and np.array_equal(a, b)
+    assert t1 != t3 and not np.allclose(a, c)
+
+
+@pytest.mark.parametrize("residual", [False, True])
+def test_single_and_vector_env_agree_across_resets(residual):
+    kwargs = dict(SHORT, randomize_trajectory={"distance": [0.2, 0.4], "steepness": [1.0, 1.5],
+                                               "center": [0.8, 1.2]}, **HARD)
+    n = 3
+    vec = CartPoleNatCoordVectorEnv(num_envs=n, residual=residual, **kwargs)
+    singles = [(CartPoleNatCoordResidualEnv if residual else CartPoleNatCoordEnv)(**kwargs)
+               for _ in range(n)]
+    vobs, _ = vec.reset(seed=11)
+    sobs = [e.reset(seed=11 + i)[0] for i, e in enumerate(singles)]
+    assert np.allclose(vobs, np.stack(sobs), atol=1e-12, rtol=0)
+    rng = np.random.default_rng(3)
+    pending = np.zeros(n, dtype=bool)
+    resets = 0
+    for _ in range(450):  # 200-step episodes: crosses two autoresets
+        act = rng.uniform(-1.2, 1.2, size=(n, 1))
+        vobs, vrew, vterm, vtrunc, vinfo = vec.step(act)
+        for i, e in enumerate(singles):
+            if pending[i]:  # NEXT_STEP autoreset: this step resets sub-env i
+                o, _ = e.reset()
+                r, te, tr = 0.0, False, False
+                resets += 1
+            else:
+                o, r, te, tr, info = e.step(act[i])
+                assert vinfo["force_applied"][i] == pytest.approx(info["force_applied"], abs=1e-9)
+            assert np.max(np.abs(vobs[i] - o)) <= 1e-9
+            assert abs(vrew[i] - r) <= 1e-9 and vterm[i] == te and vtrunc[i] == tr
+        pending = vterm | vtrunc
+    assert resets >= 2 * n
+
+
+def test_zero_residual_equals_reference_policy():
+    kwargs = dict(force_limit=0.3554, sensor_noise={"position": 1e-3, "velocity": 1e-2},
+                  plant_params={"m2": 1.3})
+    plain = gym.make(IDS[0], **kwargs)
+    resid = gym.make(IDS[1], **kwargs)
+    policy = ComputedTorquePolicy(plain)
+    obs, _ = plain.reset(seed=5)
+    robs, rinfo = resid.reset(seed=5)
+    state, start = None, True
+    worst = 0.0
+    for _ in range(1500):
+        a, state = policy.predict(obs, state, np.array([start]))
+        start = False
+        # the policy's force equals the residual env's internal controller force at this instant
+        worst = max(worst, abs(a[0] * 10.0 - robs[23]))
+        obs, _, te, tr, info = plain.step(a)
+        robs, _, rte, rtr, rinfo = resid.step(np.zeros(1))
+        worst = max(worst, abs(info["force_applied"] - rinfo["force_applied"]))
+        if te or tr:
+            break
+    assert worst <= 1e-9
+
+
+def test_reward_terms_sum_to_reward():
+    env = gym.make(IDS[1], **HARD)
+    env.reset(seed=0)
+    rng = np.random.default_rng(1)
+    for _ in range(300):
+        _, r, te, tr, info = env.step(rng.uniform(-1, 1, size=1))
+        assert r == pytest.approx(info["reward_tracking"] + info["reward_swing"] + info["reward_effort"],
+                                  rel=1e-12, abs=1e-15)
+        assert info["reward_tracking"] <= 0 and info["reward_effort"] <= 0
+
+
+def test_bad_actions():
+    env = gym.make(IDS[0])
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.nan]))
+    with pytest.raises(ValueError, match="finite"):
+        env.step(np.array([np.inf]))
+    with pytest.raises(ValueError, match="shape"):
+        env.step(np.zeros(2))
+    _, _, _, _, info = env.step(np.array([3.0]))
+    assert info["action_clipped"] and info["force_applied"] == pytest.approx(10.0)
+    _, _, _, _, info = env.step(np.array([0.5]))
+    assert not info["action_clipped"]
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [({"model": {"m1": -1}}, "model.m1"), ({"model": {"mass": 1}}, "mass"),
+     ({"plant_params": {"L": 0}}, "plant_params.L"), ({"friction": {"viscous": -1}}, "friction.viscous"),
+     ({"friction": {"stiction": 1}}, "stiction"), ({"controller": {"h": 0}}, "controller.h"),
+     ({"controller": {"Kp": [1, 2]}}, "controller.Kp"), ({"plant": {"alpha": -1}}, "plant.alpha"),
+     ({"force_limit": -0.1}, "force_limit"), ({"force_scale": 0}, "force_scale"),
+     ({"residual_scale": float("nan")}, "residual_scale"),
+     ({"trajectory": {"moves": [{"steepness": 3.0}]}}, "steepness"),
+     ({"randomize_trajectory": {"steepness": [1.0, 3.0]}}, "randomize_trajectory"),
+     ({"randomize_trajectory": {"distance": [1.0]}}, "randomize_trajectory.distance"),
+     ({"actuator_delay_steps": -1}, "actuator_delay_steps"),
+     ({"actuator_delay_steps": 1.5}, "actuator_delay_steps"),
+     ({"sensor_noise": {"position": -1}}, "sensor_noise.position"),
+     ({"reward_weights": {"tracking": -1}}, "reward_weights.tracking"),
+     ({"preview_dt": 0.015}, "preview_dt"), ({"preview_steps": -2}, "preview_steps"),
+     ({"max_tracking_error": 0}, "max_tracking_error"), ({"render_mode": "ascii"}, "render_mode"),
+     ({"colour": "red"}, "colour")],
+)
+def test_invalid_kwargs_raise_naming_them(kwargs, field):
+    with pytest.raises(ValueError, match=field.replace(".", r"\.")):
+        CartPoleNatCoordResidualEnv(**kwargs)
+
+
+def test_random_actions_under_saturation_and_mismatch_never_nan():
+    env = gym.make(IDS[1], **HARD)
+    obs, _ = env.reset(seed=0)
+    rng = np.random.default_rng(0)
+    reasons = set()
+    for _ in range(4000):
+        obs, r, te, tr, info = env.step(rng.uniform(-1.5, 1.5, size=1))
+        assert np.all(np.isfinite(obs)) and np.isfinite(r)
+        assert env.observation_space.contains(obs)
+        if te or tr:
+            reasons.add(info.get("termination_reason", "truncated"))
+            obs, _ = env.reset()
+    assert reasons  # at least one episode ended
+
+
+def test_off_path_terminates_with_reason():
+    env = gym.make(IDS[0])
+    env.reset(seed=0)
+    steps = 0
+    te = False
+    while not te and steps < 1500:
+        _, _, te, tr, info = env.step(np.array([1.0]))  # 10 N, always
+        steps += 1
+    assert te and info["termination_reason"] == "payload_off_path" and steps < 300
+
+
+def test_actuator_delay_applies_previous_command():
+    env = gym.make(IDS[0], actuator_delay_steps=2)
+    env.reset(seed=0)
+    cmds = [0.1, -0.2, 0.3, 0.05, 0.0]
+    applied = [env.step(np.array([c]))[4]["force_applied"] for c in cmds]
+    assert applied[:2] == [0.0, 0.0]
+    assert np.allclose(applied[2:], 10.0 * np.array(cmds[:3]))
+
+
+def test_sensor_noise_statistics():
+    env = gym.make(IDS[0], sensor_noise={"position": 2e-3, "velocity": 1e-2})
+    obs, info = env.reset(seed=0)
+    dq, dv = [], []
+    for _ in range(1000):
+        obs, _, _, _, info = env.step(np.zeros(1))
+        dq.append(obs[0:3] - info["q"])
+        dv.append(obs[3:6] - info["qdot"])
+    assert np.std(dq) == pytest.approx(2e-3, rel=0.1)
+    assert np.std(dv) == pytest.approx(1e-2, rel=0.1)
+
+
+def test_plant_mismatch_degrades_the_reference_controller():
+    def max_err(**kw):
+        env = gym.make(IDS[1], **kw)
+        env.reset(seed=0)
+        errs = []
+        for _ in range(1500):
+            _, _, te, tr, info = env.step(np.zeros(1))
+            errs.append(abs(info["x2_error"]))
+        return max(errs)
+
+    nominal = max_err()
+    assert nominal == pytest.approx(1.053e-3, abs=2e-5)  # the paper's Fig. 3 case
+    assert max_err(plant_params={"m2": 1.3}) > 2 * nominal
+    assert max_err(friction={"viscous": 0.5, "coulomb": 0.05}) > 5 * nominal
+
+
+def test_reset_options_set_the_trajectory():
+    env = gym.make(IDS[0])
+    _, info = env.reset(seed=0, options={"trajectory": {"moves": [{"distance": -0.5, "steepness": 1.0,
+                                                                   "center": 5.0}]}})
+    assert info["trajectory"]["moves"][0]["distance"] == -0.5
+    with pytest.raises(ValueError, match="steepness"):
+        env.reset(options={"trajectory": {"moves": [{"steepness": 4.0}]}})
+    with pytest.raises(ValueError, match="options"):
+        env.reset(options={"wind": 3})
+
+
+def test_pickle_and_subproc_vec_env():
+    env = gym.make(IDS[1], **HARD)
+    env.reset(seed=2)
+    env.step(np.array([0.1]))
+    clone = pickle.loads(pickle.dumps(env))
+    a = env.step(np.array([0.2]))
+    b = clone.step(np.array([0.2]))
+    assert np.array_equal(a[0], b[0]) and a[1] == b[1]
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    venv = SubprocVecEnv([lambda: gym.make(IDS[1], **SHORT) for _ in range(2)])
+    try:
+        venv.seed(0)
+        obs = venv.reset()
+        assert obs.shape == (2, 30)
+        obs, rew, done, infos = venv.step(np.zeros((2, 1)))
+        assert np.all(np.isfinite(obs)) and len(infos) == 2
+    finally:
+        venv.close()
+
+
+def test_make_vec_and_make_without_prior_import():
+    code = ("import gymnasium as gym, numpy as np; e = gym.make('ctc_gym:CartPoleNatCoord-v0'); "
+            "e.reset(seed=0); print(e.step(np.zeros(1))[0].shape); "
+            "v = gym.make_vec('ctc_gym:CartPoleNatCoordResidual-v0', num_envs=3, "
+            "vectorization_mode='vector_entry_point'); print(type(v).__name__, v.reset(seed=0)[0].shape)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr
+    assert "(23,)" in out.stdout and "CartPoleNatCoordVectorEnv (3, 30)" in out.stdout
+
+
+def test_rendering_rgb_array_and_human_headless():
+    env = gym.make(IDS[0], render_mode="rgb_array")
+    env.reset(seed=0)
+    f0 = env.render()
+    for _ in range(300):
+        env.step(np.zeros(1))
+    f1 = env.render()
+    assert f0.shape == (400, 600, 3) and f0.dtype == np.uint8
+    assert not np.array_equal(f0, f1)
+    env.close()
+    human = gym.make(IDS[0], render_mode="human")
+    human.reset(seed=0)
+    human.step(np.zeros(1))
+    human.close()
+
+
+def test_policy_is_evaluable_by_sb3():
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    venv = make_vec_env(IDS[0], n_envs=2, seed=0, env_kwargs=SHORT)
+    policy = ComputedTorquePolicy(venv.envs[0])
+    mean, std = evaluate_policy(policy, venv, n_eval_episodes=2)
+    assert np.isfinite(mean) and mean > -1.0  # tracks a 0.3 m move within millimetres
+
+
+def test_short_ppo_learn_on_residual_env():
+    from stable_baselines3 import PPO
+
+    env = gym.make(IDS[1], **SHORT)
+    model = PPO("MlpPolicy", env, n_steps=256, batch_size=64, n_epochs=1, seed=0, device="cpu")
+    model.learn(total_timesteps=512)
+    action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
+    assert action.shape == (1,)
