@@ -74,10 +74,12 @@ CIDX = UIDX = np.zeros(0, dtype=np.int64)  # indices of q_c and q_u in q
 NC = NU = 0  # their counts (l and n - l)
 
 _KERNEL_NAMES = (
+    "_reduced_views",
+    "reduced_residual",
+    "reduced_jacobian",
     "assemble",
     "desired_acceleration",
     "jacobian_blocks",
-    "reduced",
     "_full_parts",
     "full_residual",
     "full_jacobian",
@@ -171,15 +173,10 @@ def jacobian_blocks(qd, yd, u, lam, p, minv, kp, kd, jac, hm, dq, dv, a, ma, mb,
     mmt(minv, jac, mjt)
 
 
-def reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, ws, wm):
-    """Residual R and Jacobian J of eqs. (20)-(21) with q_u = q_u,prev + h y_u eliminated,
-    for w = [y_u, u, λ]. ``ws``: vector scratch, ``wm``: matrix scratch (>= 9 slots)."""
+def _reduced_views(w, qm, yc, ws, wm):
     n = qm.shape[0]
     nl = yc.shape[1]
     mm_ = w.shape[0] - NU - nl
-    yu = w[:NU]
-    u = w[NU : NU + nl]
-    lam = w[NU + nl :]
     qu, o = take(ws, 0, NU)
     qd, o = take(ws, o, n)
     yd, o = take(ws, o, n)
@@ -189,24 +186,52 @@ def reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, ws, wm):
     ph, o = take(ws, o, mm_)
     jac, s = take2(wm, 0, mm_, n)
     hm, s = take2(wm, s, n, nl)
-    dq, s = take2(wm, s, n, n)
+    return qu, qd, yd, acc, f, tn, ph, jac, hm
+
+
+def reduced_residual(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, ws, wm):
+    """Residual R of eqs. (20) with q_u = q_u,prev + h y_u eliminated, for w = [y_u, u, λ].
+    Leaves qᵈ, yᵈ, Φ_q(qᵈ) and H(qᵈ) in the scratch for :func:`reduced_jacobian`."""
+    nl = yc.shape[1]
+    mm_ = w.shape[0] - NU - nl
+    yu = w[:NU]
+    u = w[NU : NU + nl]
+    lam = w[NU + nl :]
+    qu, qd, yd, acc, f, tn, ph, jac, hm = _reduced_views(w, qm, yc, ws, wm)
+    for i in range(NU):
+        qu[i] = qu_prev[i] + h * yu[i]
+    assemble(yc[0], qu, qd)
+    assemble(yc[1], yu, yd)
+    desired_acceleration(qd, yd, u, lam, qm, vm, p, minv, kp, kd, jac, hm, f, tn, acc)
+    phi_f(qd, p, ph)
+    for i in range(NU):
+        R[i] = yu[i] - yu_prev[i] - h * acc[UIDX[i]]
+    for i in range(nl):
+        R[NU + i] = yc[2, i] - acc[CIDX[i]]
+    for i in range(mm_):
+        R[NU + nl + i] = ph[i]
+
+
+def reduced_jacobian(w, qm, yc, p, minv, kp, kd, h, J, ws, wm):
+    """Jacobian J of the reduced system (eq. (21) with the first block row eliminated) at the
+    w of the last :func:`reduced_residual` call."""
+    n = qm.shape[0]
+    nl = yc.shape[1]
+    mm_ = w.shape[0] - NU - nl
+    u = w[NU : NU + nl]
+    lam = w[NU + nl :]
+    qu, qd, yd, acc, f, tn, ph, jac, hm = _reduced_views(w, qm, yc, ws, wm)
+    dq, s = take2(wm, 2, n, n)
     dv, s = take2(wm, s, n, n)
     a, s = take2(wm, s, n, n)
     ma, s = take2(wm, s, n, NU)
     mb, s = take2(wm, s, n, NU)
     mh, s = take2(wm, s, n, nl)
     mjt, s = take2(wm, s, n, mm_)
-    for i in range(NU):
-        qu[i] = qu_prev[i] + h * yu[i]
-    assemble(yc[0], qu, qd)
-    assemble(yc[1], yu, yd)
-    desired_acceleration(qd, yd, u, lam, qm, vm, p, minv, kp, kd, jac, hm, f, tn, acc)
     jacobian_blocks(qd, yd, u, lam, p, minv, kp, kd, jac, hm, dq, dv, a, ma, mb, mh, mjt)
-    phi_f(qd, p, ph)
     r3, r4 = NU, NU + nl
     for i in range(NU):
         ui = UIDX[i]
-        R[i] = yu[i] - yu_prev[i] - h * acc[ui]
         for j in range(NU):
             J[i, j] = (1.0 if i == j else 0.0) + h * (h * ma[ui, j] + mb[ui, j])
         for j in range(nl):
@@ -215,7 +240,6 @@ def reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, ws, wm):
             J[i, r4 + j] = h * mjt[ui, j]
     for i in range(nl):
         ci = CIDX[i]
-        R[r3 + i] = yc[2, i] - acc[ci]
         for j in range(NU):
             J[r3 + i, j] = h * ma[ci, j] + mb[ci, j]
         for j in range(nl):
@@ -223,7 +247,6 @@ def reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, ws, wm):
         for j in range(mm_):
             J[r3 + i, r4 + j] = mjt[ci, j]
     for i in range(mm_):
-        R[r4 + i] = ph[i]
         for j in range(NU):
             J[r4 + i, j] = h * jac[i, UIDX[j]]
         for j in range(nl + mm_):
@@ -334,6 +357,7 @@ def step(
     tol_res,
     tol_step,
     max_iter,
+    want_cond,
     qdes,
     ydes,
     stats,
@@ -344,8 +368,9 @@ def step(
     """One control step, in place: Newton on the reduced system from the warm start ``w``.
 
     Updates w = [y_u, u, λ] and the stored previous desired state (qu_prev, yu_prev), writes the
-    full desired state (qdes, ydes) and the statistics vector. ``ws``, ``wm``: float scratch of
-    the shapes :func:`workspace_shapes` gives; ``iws``: int scratch (n + m,).
+    full desired state (qdes, ydes) and the statistics vector (the condition number only if
+    ``want_cond``: it costs n + m triangular solves per iteration). ``ws``, ``wm``: float scratch
+    of the shapes :func:`workspace_shapes` gives; ``iws``: int scratch (n + m,).
     """
     nw = w.shape[0]
     nl = yc.shape[1]
@@ -368,7 +393,7 @@ def step(
     copy_into(w, w0)
     copy_into(w, best)
     best_res = np.inf
-    reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, scratch, wm)
+    reduced_residual(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, scratch, wm)
     it = 0
     step_size = np.inf
     converged = False
@@ -389,14 +414,16 @@ def step(
             break
         if it >= max_iter or not np.isfinite(res):
             break
-        jn = norm1(J)
+        reduced_jacobian(w, qm, yc, p, minv, kp, kd, h, J, scratch, wm)
+        jn = norm1(J) if want_cond else 0.0
         for i in range(nw):
             dw[i] = -R[i]
         if lu_factor(J, iws):
             lu_solve(J, iws, dw)
-            cond = cond1_from_lu(jn, J, iws, e)
+            if want_cond:
+                cond = cond1_from_lu(jn, J, iws, e)
         else:
-            reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, scratch, wm)
+            reduced_jacobian(w, qm, yc, p, minv, kp, kd, h, J, scratch, wm)  # LU overwrote J
             for i in range(nw):
                 e[i] = -R[i]
             svd_solve(J, e, wm[10, :nw, :nw], dw)
@@ -409,7 +436,7 @@ def step(
             if not s <= step_size:  # NaN-safe max
                 step_size = s
         it += 1
-        reduced(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, J, scratch, wm)
+        reduced_residual(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, scratch, wm)
     if not converged:
         if np.isfinite(best_res):
             copy_into(best, w)
@@ -448,6 +475,7 @@ def step_batch(
     tol_res,
     tol_step,
     max_iter,
+    want_cond,
     qdess,
     ydess,
     statss,
@@ -472,6 +500,7 @@ def step_batch(
             tol_res,
             tol_step,
             max_iter,
+            want_cond,
             qdess[b],
             ydess[b],
             statss[b],
@@ -593,6 +622,7 @@ class ComputedTorqueController:
             self.tol_residual,
             self.tol_step,
             self.max_iterations,
+            True,
             self._qdes,
             self._ydes,
             self._stats,

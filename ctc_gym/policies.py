@@ -105,6 +105,7 @@ class ComputedTorquePolicy:
                 opts.tol_residual,
                 opts.tol_step,
                 opts.max_iterations,
+                False,
                 self._qdes,
                 self._ydes,
                 self._stats,

@@ -18,8 +18,13 @@ from ctc_gym.policies import ComputedTorquePolicy
 
 IDS = ["ctc_gym:CartPoleNatCoord-v0", "ctc_gym:CartPoleNatCoordResidual-v0"]
 SHORT = {"trajectory": {"duration": 2.0, "moves": [{"distance": 0.3, "steepness": 1.5, "center": 1.0}]}}
-HARD = dict(force_limit=0.3554, plant_params={"m2": 1.3}, friction={"viscous": 0.5, "coulomb": 0.05},
-            sensor_noise={"position": 1e-3, "velocity": 1e-2}, actuator_delay_steps=1)
+HARD = dict(
+    force_limit=0.3554,
+    plant_params={"m2": 1.3},
+    friction={"viscous": 0.5, "coulomb": 0.05},
+    sensor_noise={"position": 1e-3, "velocity": 1e-2},
+    actuator_delay_steps=1,
+)
 
 
 @pytest.mark.parametrize("env_id", IDS)
@@ -53,12 +58,14 @@ def test_same_seed_same_episode_and_different_seeds_differ(env_id):
 
 @pytest.mark.parametrize("residual", [False, True])
 def test_single_and_vector_env_agree_across_resets(residual):
-    kwargs = dict(SHORT, randomize_trajectory={"distance": [0.2, 0.4], "steepness": [1.0, 1.5],
-                                               "center": [0.8, 1.2]}, **HARD)
+    kwargs = dict(
+        SHORT,
+        randomize_trajectory={"distance": [0.2, 0.4], "steepness": [1.0, 1.5], "center": [0.8, 1.2]},
+        **HARD,
+    )
     n = 3
     vec = CartPoleNatCoordVectorEnv(num_envs=n, residual=residual, **kwargs)
-    singles = [(CartPoleNatCoordResidualEnv if residual else CartPoleNatCoordEnv)(**kwargs)
-               for _ in range(n)]
+    singles = [(CartPoleNatCoordResidualEnv if residual else CartPoleNatCoordEnv)(**kwargs) for _ in range(n)]
     vobs, _ = vec.reset(seed=11)
     sobs = [e.reset(seed=11 + i)[0] for i, e in enumerate(singles)]
     assert np.allclose(vobs, np.stack(sobs), atol=1e-12, rtol=0)
@@ -83,8 +90,9 @@ def test_single_and_vector_env_agree_across_resets(residual):
 
 
 def test_zero_residual_equals_reference_policy():
-    kwargs = dict(force_limit=0.3554, sensor_noise={"position": 1e-3, "velocity": 1e-2},
-                  plant_params={"m2": 1.3})
+    kwargs = dict(
+        force_limit=0.3554, sensor_noise={"position": 1e-3, "velocity": 1e-2}, plant_params={"m2": 1.3}
+    )
     plain = gym.make(IDS[0], **kwargs)
     resid = gym.make(IDS[1], **kwargs)
     policy = ComputedTorquePolicy(plain)
@@ -111,8 +119,9 @@ def test_reward_terms_sum_to_reward():
     rng = np.random.default_rng(1)
     for _ in range(300):
         _, r, te, tr, info = env.step(rng.uniform(-1, 1, size=1))
-        assert r == pytest.approx(info["reward_tracking"] + info["reward_swing"] + info["reward_effort"],
-                                  rel=1e-12, abs=1e-15)
+        assert r == pytest.approx(
+            info["reward_tracking"] + info["reward_swing"] + info["reward_effort"], rel=1e-12, abs=1e-15
+        )
         assert info["reward_tracking"] <= 0 and info["reward_effort"] <= 0
 
 
@@ -133,22 +142,31 @@ def test_bad_actions():
 
 @pytest.mark.parametrize(
     "kwargs, field",
-    [({"model": {"m1": -1}}, "model.m1"), ({"model": {"mass": 1}}, "mass"),
-     ({"plant_params": {"L": 0}}, "plant_params.L"), ({"friction": {"viscous": -1}}, "friction.viscous"),
-     ({"friction": {"stiction": 1}}, "stiction"), ({"controller": {"h": 0}}, "controller.h"),
-     ({"controller": {"Kp": [1, 2]}}, "controller.Kp"), ({"plant": {"alpha": -1}}, "plant.alpha"),
-     ({"force_limit": -0.1}, "force_limit"), ({"force_scale": 0}, "force_scale"),
-     ({"residual_scale": float("nan")}, "residual_scale"),
-     ({"trajectory": {"moves": [{"steepness": 3.0}]}}, "steepness"),
-     ({"randomize_trajectory": {"steepness": [1.0, 3.0]}}, "randomize_trajectory"),
-     ({"randomize_trajectory": {"distance": [1.0]}}, "randomize_trajectory.distance"),
-     ({"actuator_delay_steps": -1}, "actuator_delay_steps"),
-     ({"actuator_delay_steps": 1.5}, "actuator_delay_steps"),
-     ({"sensor_noise": {"position": -1}}, "sensor_noise.position"),
-     ({"reward_weights": {"tracking": -1}}, "reward_weights.tracking"),
-     ({"preview_dt": 0.015}, "preview_dt"), ({"preview_steps": -2}, "preview_steps"),
-     ({"max_tracking_error": 0}, "max_tracking_error"), ({"render_mode": "ascii"}, "render_mode"),
-     ({"colour": "red"}, "colour")],
+    [
+        ({"model": {"m1": -1}}, "model.m1"),
+        ({"model": {"mass": 1}}, "mass"),
+        ({"plant_params": {"L": 0}}, "plant_params.L"),
+        ({"friction": {"viscous": -1}}, "friction.viscous"),
+        ({"friction": {"stiction": 1}}, "stiction"),
+        ({"controller": {"h": 0}}, "controller.h"),
+        ({"controller": {"Kp": [1, 2]}}, "controller.Kp"),
+        ({"plant": {"alpha": -1}}, "plant.alpha"),
+        ({"force_limit": -0.1}, "force_limit"),
+        ({"force_scale": 0}, "force_scale"),
+        ({"residual_scale": float("nan")}, "residual_scale"),
+        ({"trajectory": {"moves": [{"steepness": 3.0}]}}, "steepness"),
+        ({"randomize_trajectory": {"steepness": [1.0, 3.0]}}, "randomize_trajectory"),
+        ({"randomize_trajectory": {"distance": [1.0]}}, "randomize_trajectory.distance"),
+        ({"actuator_delay_steps": -1}, "actuator_delay_steps"),
+        ({"actuator_delay_steps": 1.5}, "actuator_delay_steps"),
+        ({"sensor_noise": {"position": -1}}, "sensor_noise.position"),
+        ({"reward_weights": {"tracking": -1}}, "reward_weights.tracking"),
+        ({"preview_dt": 0.015}, "preview_dt"),
+        ({"preview_steps": -2}, "preview_steps"),
+        ({"max_tracking_error": 0}, "max_tracking_error"),
+        ({"render_mode": "ascii"}, "render_mode"),
+        ({"colour": "red"}, "colour"),
+    ],
 )
 def test_invalid_kwargs_raise_naming_them(kwargs, field):
     with pytest.raises(ValueError, match=field.replace(".", r"\.")):
@@ -220,8 +238,9 @@ def test_plant_mismatch_degrades_the_reference_controller():
 
 def test_reset_options_set_the_trajectory():
     env = gym.make(IDS[0])
-    _, info = env.reset(seed=0, options={"trajectory": {"moves": [{"distance": -0.5, "steepness": 1.0,
-                                                                   "center": 5.0}]}})
+    _, info = env.reset(
+        seed=0, options={"trajectory": {"moves": [{"distance": -0.5, "steepness": 1.0, "center": 5.0}]}}
+    )
     assert info["trajectory"]["moves"][0]["distance"] == -0.5
     with pytest.raises(ValueError, match="steepness"):
         env.reset(options={"trajectory": {"moves": [{"steepness": 4.0}]}})
@@ -251,10 +270,12 @@ def test_pickle_and_subproc_vec_env():
 
 
 def test_make_vec_and_make_without_prior_import():
-    code = ("import gymnasium as gym, numpy as np; e = gym.make('ctc_gym:CartPoleNatCoord-v0'); "
-            "e.reset(seed=0); print(e.step(np.zeros(1))[0].shape); "
-            "v = gym.make_vec('ctc_gym:CartPoleNatCoordResidual-v0', num_envs=3, "
-            "vectorization_mode='vector_entry_point'); print(type(v).__name__, v.reset(seed=0)[0].shape)")
+    code = (
+        "import gymnasium as gym, numpy as np; e = gym.make('ctc_gym:CartPoleNatCoord-v0'); "
+        "e.reset(seed=0); print(e.step(np.zeros(1))[0].shape); "
+        "v = gym.make_vec('ctc_gym:CartPoleNatCoordResidual-v0', num_envs=3, "
+        "vectorization_mode='vector_entry_point'); print(type(v).__name__, v.reset(seed=0)[0].shape)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
     assert "(23,)" in out.stdout and "CartPoleNatCoordVectorEnv (3, 30)" in out.stdout

@@ -37,6 +37,7 @@ SWING_SCALE = 0.05  # [rad]
 class EnvKernels(NamedTuple):
     observe_one: Callable
     step_one: Callable
+    step_range: Callable
     step_batch: Callable
 
 
@@ -58,7 +59,11 @@ def env_kernels(model_kernels, plant_k, ctrl_k, cidx: tuple[int, ...]) -> EnvKer
         module = sys.modules[__name__]
         tag = source_tag(module, _linalg, model_kernels.derived, plant_k.step, ctrl_k.step, repr(tuple(cidx)))
         fns = specialize(
-            module, ("observe_one", "step_one", "step_batch"), bindings, tag, parallel=("step_batch",)
+            module,
+            ("observe_one", "step_one", "step_range", "step_batch"),
+            bindings,
+            tag,
+            parallel=("step_batch",),
         )
         _CACHE[key] = EnvKernels(**fns)
     return _CACHE[key]
@@ -136,6 +141,7 @@ def observe_one(
             tol_r,
             tol_s,
             maxit,
+            False,
             qdes[b],
             ydes[b],
             stats[b],
@@ -342,7 +348,9 @@ def step_one(
     term[b] = code
 
 
-def step_batch(
+def step_range(
+    lo,
+    hi,
     active,
     act,
     residual,
@@ -402,8 +410,8 @@ def step_batch(
     ndelay,
     nref,
 ):
-    """:func:`step_one` for every env b with ``active[b]``, in parallel."""
-    for b in prange(active.shape[0]):
+    """:func:`step_one` for the active envs b in [lo, hi), serially."""
+    for b in range(lo, hi):
         if active[b]:
             step_one(
                 b,
@@ -465,3 +473,139 @@ def step_batch(
                 ndelay,
                 nref,
             )
+
+
+def step_batch(
+    nchunks,
+    active,
+    act,
+    residual,
+    rscale,
+    fscale,
+    umax,
+    q,
+    v,
+    pp,
+    minvp,
+    alpha,
+    beta,
+    h,
+    nsub,
+    pws,
+    pwm,
+    piws,
+    cmdbuf,
+    applied,
+    sat,
+    dbuf,
+    dpos,
+    mq,
+    mv_,
+    noise,
+    use_noise,
+    tab,
+    pidx,
+    kstep,
+    nsteps,
+    preview,
+    w,
+    qu_prev,
+    yu_prev,
+    qdes,
+    ydes,
+    stats,
+    cws,
+    cwm,
+    ciws,
+    pn,
+    minvn,
+    kp,
+    kd,
+    tol_r,
+    tol_s,
+    maxit,
+    uctc,
+    derived_tmp,
+    obs,
+    weights,
+    rew,
+    cres,
+    term,
+    max_err,
+    max_res,
+    ndelay,
+    nref,
+):
+    """:func:`step_range` over ``nchunks`` contiguous chunks of the batch, in parallel.
+
+    Chunks rather than single envs: handing the arrays to a callee from this (reference-counted)
+    parallel loop costs atomic reference-count updates that the threads contend for, so it is
+    done once per chunk, not once per env.
+    """
+    B = active.shape[0]
+    size = (B + nchunks - 1) // nchunks
+    for c in prange(nchunks):
+        lo = c * size
+        hi = min(B, lo + size)
+        step_range(
+            lo,
+            hi,
+            active,
+            act,
+            residual,
+            rscale,
+            fscale,
+            umax,
+            q,
+            v,
+            pp,
+            minvp,
+            alpha,
+            beta,
+            h,
+            nsub,
+            pws,
+            pwm,
+            piws,
+            cmdbuf,
+            applied,
+            sat,
+            dbuf,
+            dpos,
+            mq,
+            mv_,
+            noise,
+            use_noise,
+            tab,
+            pidx,
+            kstep,
+            nsteps,
+            preview,
+            w,
+            qu_prev,
+            yu_prev,
+            qdes,
+            ydes,
+            stats,
+            cws,
+            cwm,
+            ciws,
+            pn,
+            minvn,
+            kp,
+            kd,
+            tol_r,
+            tol_s,
+            maxit,
+            uctc,
+            derived_tmp,
+            obs,
+            weights,
+            rew,
+            cres,
+            term,
+            max_err,
+            max_res,
+            ndelay,
+            nref,
+        )

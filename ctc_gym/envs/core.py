@@ -550,7 +550,10 @@ class SimBatch:
         self.ek.step_one(b, *self._args())
 
     def step_all(self, active: np.ndarray) -> None:
-        self.ek.step_batch(active, *self._args())
+        import numba
+
+        chunks = min(self.B, 4 * numba.get_num_threads())
+        self.ek.step_batch(chunks, active, *self._args())
 
     # ------------------------------------------------------------------ info helpers
     def newton_stats(self, b: int) -> tuple[int, float, bool]:
