@@ -49,10 +49,95 @@ def bench_cartpole_v1(calls: int, repeats: int) -> float:
     return _median_per_call(one, calls, repeats)
 
 
+def bench_env_step(env_id: str, calls: int, repeats: int, **kwargs) -> float:
+    """Median time of env.step through gymnasium.make (default wrappers), zero/constant actions."""
+    import gymnasium as gym
+
+    import ctc_gym  # noqa: F401
+
+    env = gym.make(env_id, **kwargs)
+    env.reset(seed=0)
+    action = np.zeros(env.action_space.shape)
+
+    def one():
+        _, _, term, trunc, _ = env.step(action)
+        if term or trunc:
+            env.reset()
+
+    return _median_per_call(one, calls, repeats)
+
+
+def bench_vector(make, num_envs: int, steps: int, repeats: int) -> float:
+    """Median env-steps per second of a vector env at ``num_envs`` (actions pre-drawn)."""
+    env = make(num_envs)
+    env.reset(seed=0)
+    actions = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
+    per_call = _median_per_call(lambda: env.step(actions), steps, repeats)
+    return num_envs / per_call
+
+
+def bench_reset_randomized(repeats: int) -> float:
+    import gymnasium as gym
+
+    env = gym.make("ctc_gym:CartPoleNatCoordResidual-v0", randomize_trajectory=True)
+    env.reset(seed=0)
+    return _median_per_call(lambda: env.reset(), 10, repeats)
+
+
+def env_table(quick: bool) -> list[str]:
+    """The environment benchmark (issue #3) as Markdown rows."""
+    from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
+
+    from ctc_gym.envs.vector import CartPoleNatCoordVectorEnv
+
+    calls, repeats = (2000, 3) if quick else (10000, 7)
+    yard = bench_cartpole_v1(calls, repeats)
+    plain = bench_env_step("ctc_gym:CartPoleNatCoord-v0", calls, repeats)
+    resid = bench_env_step("ctc_gym:CartPoleNatCoordResidual-v0", calls, repeats)
+    n = 1024
+    vsteps = 50 if quick else 200
+    cp_vec = bench_vector(lambda k: CartPoleVectorEnv(num_envs=k), n, vsteps * 4, repeats)
+    our_vec = bench_vector(lambda k: CartPoleNatCoordVectorEnv(num_envs=k), n, vsteps, repeats)
+    our_rvec = bench_vector(
+        lambda k: CartPoleNatCoordVectorEnv(num_envs=k, residual=True), n, vsteps, repeats
+    )
+    reset = bench_reset_randomized(3 if quick else 5)
+
+    def us(x: float) -> str:
+        return f"{x * 1e6:.1f} µs"
+
+    def mps(x: float) -> str:
+        return f"{x / 1e6:.2f} M/s"
+
+    rows = [
+        "| what | median | ratio | target | met |",
+        "|---|---|---|---|---|",
+        f"| CartPole-v1 via gymnasium.make, env.step (yardstick) | {us(yard)} | 1.0 | — | |",
+        f"| CartPoleNatCoord-v0 via gymnasium.make, env.step | {us(plain)} | {plain / yard:.1f}× | — | |",
+        f"| CartPoleNatCoordResidual-v0 via gymnasium.make, env.step | {us(resid)} | "
+        f"{resid / yard:.1f}× | ≤ 3× | {'yes' if resid <= 3 * yard else 'NO'} |",
+        f"| CartPoleVectorEnv, N = {n} (yardstick) | {mps(cp_vec)} env-steps | 1.0 | — | |",
+        f"| CartPoleNatCoordVectorEnv (plain), N = {n} | {mps(our_vec)} env-steps | "
+        f"{our_vec / cp_vec:.3f} | ≥ 0.1 | {'yes' if our_vec >= 0.1 * cp_vec else 'NO'} |",
+        f"| CartPoleNatCoordVectorEnv (residual, controller in the loop), N = {n} | "
+        f"{mps(our_rvec)} env-steps | {our_rvec / cp_vec:.3f} | ≥ 0.1 | "
+        f"{'yes' if our_rvec >= 0.1 * cp_vec else 'NO'} |",
+        f"| reset with a new randomised trajectory (reference solve included) | "
+        f"{reset * 1e3:.1f} ms | — | ≤ 50 ms | {'yes' if reset <= 0.05 else 'NO'} |",
+    ]
+    return rows
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
+    parser.add_argument("--only", choices=["core", "envs"], help="run one of the two tables")
     args = parser.parse_args(argv)
+    if args.only != "core":
+        print("\n".join(env_table(args.quick)))
+        print()
+    if args.only == "envs":
+        return
     calls, repeats = (2000, 5) if args.quick else (20000, 7)
 
     from ctc_gym.config import Config

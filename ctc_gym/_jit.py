@@ -77,6 +77,7 @@ def specialize(
     bindings: dict[str, Any],
     tag: str,
     parallel: Iterable[str] = (),
+    inline: Iterable[str] = (),
 ) -> dict[str, Callable]:
     """Compile the functions ``names`` of ``module`` with the global names in ``bindings`` bound.
 
@@ -93,6 +94,7 @@ def specialize(
     """
     names = list(names)
     parallel = set(parallel)
+    inline = set(inline)
     env = dict(vars(module))
     env.update(bindings)
     memo: dict[int, Dispatcher] = {}
@@ -106,7 +108,12 @@ def specialize(
         fn.__qualname__ = f"{name}__{tag}"
         fn.__module__ = module.__name__
         fn.__doc__ = template.__doc__
-        disp = njit(cache=True, parallel=name in parallel, _nrt=name in parallel)(fn)
+        disp = njit(
+            cache=True,
+            parallel=name in parallel,
+            _nrt=name in parallel,
+            inline="always" if name in inline else "never",
+        )(fn)
         env[name] = disp
         out[name] = disp
         if name not in parallel:

@@ -88,6 +88,9 @@ _KERNEL_NAMES = (
     "reset",
 )
 _CACHE: dict[tuple, ControllerKernels] = {}
+#: Helpers inlined into their callers: a call passes every array as an exploded struct, which
+#: for these many-argument helpers cost more than their arithmetic.
+_INLINED = ("assemble", "desired_acceleration", "jacobian_blocks", "_reduced_views")
 
 
 def controller_kernels(k: ModelKernels, controlled: tuple[int, ...], n: int) -> ControllerKernels:
@@ -115,7 +118,7 @@ def controller_kernels(k: ModelKernels, controlled: tuple[int, ...], n: int) -> 
             *[bindings[x] for x in list(bindings)[:6]],
             repr((tuple(controlled), n)),
         )
-        fns = specialize(module, _KERNEL_NAMES, bindings, tag, parallel=("step_batch",))
+        fns = specialize(module, _KERNEL_NAMES, bindings, tag, parallel=("step_batch",), inline=_INLINED)
         _CACHE[key] = ControllerKernels(**{f: fns[f] for f in ControllerKernels._fields})
     return _CACHE[key]
 

@@ -54,7 +54,14 @@ def plant_kernels(k: ModelKernels) -> PlantKernels:
             "input_matrix_f": k.input_matrix,
         }
         tag = source_tag(sys.modules[__name__], _linalg, *bindings.values())
-        fns = specialize(sys.modules[__name__], _KERNEL_NAMES, bindings, tag, parallel=("step_batch",))
+        fns = specialize(
+            sys.modules[__name__],
+            _KERNEL_NAMES,
+            bindings,
+            tag,
+            parallel=("step_batch",),
+            inline=("accel_into",),
+        )
         _CACHE[key] = PlantKernels(**{f: fns[f] for f in PlantKernels._fields})
     return _CACHE[key]
 

@@ -127,11 +127,13 @@ def solve_reference(
     trajectory: ArctanTrajectory,
     t: np.ndarray,
     residual_tol: float = RESIDUAL_TOL,
+    midpoints: bool = True,
 ) -> ReferenceTrajectory:
     """The exact, oscillation-free inverse dynamics at times ``t`` (N,) [s].
 
     Raises ``ValueError`` if no iterate reaches ``residual_tol`` [m/s²] on eq. (27) (checked on the
-    samples and on the midpoints between them), naming the trajectory and the residual reached.
+    samples and, with ``midpoints``, on the midpoints between them — off the grid), naming the
+    trajectory and the residual reached.
     """
     _check_inputs(model, trajectory)
     residual_tol = positive("residual_tol", residual_tol)
@@ -139,7 +141,7 @@ def solve_reference(
     if t.size == 0 or not np.all(np.isfinite(t)):
         raise ValueError("t must be a non-empty array of finite times")
     L, g = model.L, model.g
-    mid = 0.5 * (t[1:] + t[:-1]) if t.size > 1 else t[:0]
+    mid = 0.5 * (t[1:] + t[:-1]) if (t.size > 1 and midpoints) else t[:0]
     t_all = np.concatenate([t, mid])
     x2c = np.ascontiguousarray(trajectory.taylor(t_all, JET_ORDER).T)
     n_iter = (JET_ORDER - 6) // 2

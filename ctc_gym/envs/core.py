@@ -248,13 +248,13 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
             ),
         )
         try:
-            episode_table(opts, corner)
+            plant_model.analytical_reference(corner, corner.time_grid(h))  # with off-grid checks
         except ValueError as exc:
             raise ValueError(
                 f"randomize_trajectory: the fastest move in the ranges is refused: {exc}"
             ) from None
-    else:
-        episode_table(opts, trajectory)  # refuses a trajectory without a reference
+    else:  # refuse, now, a trajectory without an oscillation-free reference (off-grid checks)
+        plant_model.analytical_reference(trajectory, trajectory.time_grid(h))
     return opts
 
 
@@ -305,7 +305,8 @@ def episode_table(opts: EnvOptions, traj: ArctanTrajectory) -> dict[str, Any]:
         return _TABLES[key]
     N = int(round(traj.duration / opts.h))
     t_all = np.arange(N + 1 + extra) * opts.h
-    ref = pm.analytical_reference(traj, t_all[: N + 1])
+    # Midpoint (off-grid) residual checks are done once, on the hardest move, at construction.
+    ref = pm.analytical_reference(traj, t_all[: N + 1], midpoints=False)
     lay = layout(pm)
     l = pm.l  # noqa: E741
     tab = np.empty((N + 1 + extra, lay["width"].stop))

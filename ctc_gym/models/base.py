@@ -106,7 +106,7 @@ class NatCoordModel:
         """Derived quantities of q (..., n), keyed by ``derived_names``."""
         return {}
 
-    def analytical_reference(self, trajectory: Any, t: np.ndarray) -> Any:
+    def analytical_reference(self, trajectory: Any, t: np.ndarray, **kwargs: Any) -> Any:
         """The exact inverse-dynamics trajectory (an object with arrays ``t``, ``q``, ``qdot``,
         ``force`` (N, l) or (N,), ``lam`` and a float ``residual``) at times ``t``."""
         raise NotImplementedError(f"{type(self).__name__} has no analytical reference")

@@ -191,11 +191,12 @@ class CartPoleModel(NatCoordModel):
         """{"psi": rope angle [rad]} for q of shape (..., 3)."""
         return {"psi": self.psi(q)}
 
-    def analytical_reference(self, trajectory, t: np.ndarray):
-        """The exact minimal-coordinate inverse dynamics at times t (see ``ctc_gym.reference``)."""
+    def analytical_reference(self, trajectory, t: np.ndarray, **kwargs):
+        """The exact minimal-coordinate inverse dynamics at times t (see ``ctc_gym.reference``;
+        ``kwargs`` go to :func:`~ctc_gym.reference.solve_reference`)."""
         from ..reference import solve_reference
 
-        return solve_reference(self, trajectory, t)
+        return solve_reference(self, trajectory, t, **kwargs)
 
     def paper_epsilon_reference(self, trajectory, t: np.ndarray) -> dict[str, np.ndarray]:
         """The paper's ε-regularised reference (for figures); cached per (model, trajectory, t)."""
