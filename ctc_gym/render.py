@@ -11,6 +11,7 @@ from gymnasium.error import DependencyNotInstalled
 
 WIDTH, HEIGHT = 600, 400
 SCALE = 180.0  # [pixels per metre]
+ARROW_PX = 80.0  # [pixels per newton] of the force arrow
 
 
 class CartPoleRenderer:
@@ -63,9 +64,9 @@ class CartPoleRenderer:
         pg.draw.circle(surf, (0, 160, 0), px(x2d, -L), 14, 2)
         pg.draw.line(surf, (60, 60, 60), px(x1, 0.0), px(x2, z2), 2)
         pg.draw.circle(surf, (200, 60, 40), px(x2, z2), 11)
-        # force arrow on the cart, length proportional to F / force_scale
+        # force arrow above the cart: ARROW_PX pixels per newton, at most 2.5 N long
         ax, ay = px(x1, 0.0)
-        length = int(np.clip(force / force_scale, -1.0, 1.0) * 120)
+        length = int(np.clip(force, -2.5, 2.5) * ARROW_PX)
         if length != 0:
             tip = (ax + length, ay - 30)
             pg.draw.line(surf, (230, 140, 0), (ax, ay - 30), tip, 4)
