@@ -1,0 +1,219 @@
+"""Evaluate policies on scenarios against the analytical trajectory.
+
+    python -m baselines.evaluate [--scenarios a,b] [--policies zero,ctc,PATH] [--episodes N]
+                                 [--seed S] [--out DIR]
+
+With no arguments: every scenario in configs/scenarios/, the baselines ``zero`` (no force) and
+``ctc`` (the paper's controller) and every shipped agent in baselines/models/, on held-out seeds
+(S = 100000 upwards: never used in training or model selection). Writes DIR/results.json,
+DIR/results.md (scenario × policy table of the primary score, RMS x2 error in mm),
+DIR/<scenario>.png (payload error and force of each policy, first episode, with the analytical
+force) and DIR/summary.png.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from ctc_gym._io import atomic_path, atomic_write_text
+from ctc_gym.scoring import PRIMARY, summarize
+
+from .common import (
+    HELD_OUT_SEED,
+    UsageError,
+    load_scenario,
+    make_policy,
+    rollout,
+    scenario_names,
+    shipped_agents,
+)
+
+
+def evaluate(
+    scenarios: list[str], policies: list[str], episodes: int, seed: int, out: Path, progress: bool = True
+) -> list[dict[str, Any]]:
+    """Run every scenario × policy for ``episodes`` seeds (seed, seed + 1, ...); write files."""
+    from tqdm.auto import tqdm
+
+    built = [(spec, make_policy(spec)) for spec in policies]
+    kwargs = {name: load_scenario(name) for name in scenarios}
+    rows: list[dict[str, Any]] = []
+    series: dict[str, dict[str, dict[str, np.ndarray]]] = {}
+    bar = tqdm(total=len(scenarios) * len(built) * episodes, desc="evaluate", unit="ep", disable=not progress)
+    for scen in scenarios:
+        series[scen] = {}
+        envs: dict[str, gym.Env] = {}
+        for spec, policy in built:
+            extra = getattr(policy, "env_kwargs", {})  # an agent's own settings (residual_scale)
+            key = f"{policy.env_id}|{sorted(extra.items())}"
+            if key not in envs:
+                envs[key] = gym.make(policy.env_id, **{**kwargs[scen], **extra})
+            env = envs[key]
+            eps = []
+            for ep in range(episodes):
+                rec = rollout(env, policy, seed + ep)
+                eps.append(rec.metrics())
+                if ep == 0:
+                    series[scen][_label(spec)] = rec.series()
+                bar.update(1)
+            rows.append(
+                {
+                    "scenario": scen,
+                    "policy": _label(spec),
+                    "episodes": episodes,
+                    "seed": seed,
+                    "metrics": summarize(eps),
+                }
+            )
+    bar.close()
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "results.json", json.dumps(rows, indent=2) + "\n")
+    atomic_write_text(out / "results.md", results_table(rows))
+    for scen in scenarios:
+        _plot_scenario(scen, series[scen], out / f"{scen}.png")
+    _plot_summary(rows, out / "summary.png")
+    return rows
+
+
+def _label(spec: str) -> str:
+    return spec if spec in ("zero", "ctc", "ctc-obs") else Path(spec).name.replace(".zip", "")
+
+
+def results_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown table scenario × policy of the primary score (mean ± std over episodes)."""
+    scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
+    policies = list(dict.fromkeys(r["policy"] for r in rows))
+    cell = {(r["scenario"], r["policy"]): r["metrics"][PRIMARY] for r in rows}
+    lines = [
+        f"RMS payload error x2 − x2ᵈ [mm] (mean ± std over {rows[0]['episodes']} held-out "
+        f"episodes from seed {rows[0]['seed']}; lower is better)",
+        "",
+        "| scenario | " + " | ".join(policies) + " |",
+        "|---" * (len(policies) + 1) + "|",
+    ]
+    for s in scenarios:
+        vals = []
+        best = min(cell[(s, p)]["mean"] for p in policies if (s, p) in cell)
+        for p in policies:
+            m = cell.get((s, p))
+            if m is None:
+                vals.append("—")
+                continue
+            spread = m["std"] > 1e-6 * abs(m["mean"])
+            txt = f"{m['mean']:.3g} ± {m['std']:.2g}" if spread else f"{m['mean']:.3g}"
+            vals.append(f"**{txt}**" if m["mean"] == best else txt)
+        lines.append(f"| {s} | " + " | ".join(vals) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _plot_scenario(scen: str, series: dict[str, dict[str, np.ndarray]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    for i, (label, s) in enumerate(series.items()):
+        ax1.plot(s["t"], 1e3 * s["x2_error"], color=f"C{i}", lw=1.2, label=label)
+        ax2.plot(s["t"], s["force"], color=f"C{i}", lw=1.0, label=f"{label}: F applied")
+    first = next(iter(series.values()))
+    ax2.plot(first["t"], first["force_ref"], "k--", lw=1.4, label="F1an (analytical)")
+    ax1.set_ylabel("x2 − x2d [mm]")
+    ax2.set_ylabel("force [N]")
+    ax2.set_xlabel("t [s]")
+    ax1.set_title(f"scenario {scen}: payload error and force (first held-out episode)")
+    for ax in (ax1, ax2):
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8, ncol=2)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+
+
+def _plot_summary(rows: list[dict[str, Any]], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
+    policies = list(dict.fromkeys(r["policy"] for r in rows))
+    cell = {(r["scenario"], r["policy"]): r["metrics"][PRIMARY] for r in rows}
+    fig, ax = plt.subplots(figsize=(max(8, 1.2 * len(scenarios)), 4.5))
+    width = 0.8 / len(policies)
+    x = np.arange(len(scenarios))
+    for j, p in enumerate(policies):
+        means = [cell.get((s, p), {"mean": np.nan})["mean"] for s in scenarios]
+        stds = [cell.get((s, p), {"std": 0.0})["std"] for s in scenarios]
+        ax.bar(x + (j - (len(policies) - 1) / 2) * width, means, width, yerr=stds, label=p)
+    ax.set_yscale("log")
+    ax.set_xticks(x, scenarios, rotation=20)
+    ax.set_ylabel("RMS x2 − x2d [mm] (log)")
+    ax.set_title("primary score by scenario and policy (lower is better)")
+    ax.grid(alpha=0.3, axis="y")
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)
+
+
+def _csv(text: str) -> list[str]:
+    return [s.strip() for s in text.split(",") if s.strip()]
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m baselines.evaluate",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--scenarios", type=_csv, help="comma-separated (default: all)")
+    parser.add_argument(
+        "--policies",
+        type=_csv,
+        help="comma-separated: zero, ctc, or model paths (default: zero, ctc and every shipped agent)",
+    )
+    parser.add_argument("--episodes", type=int, default=3, help="episodes per cell (default 3)")
+    parser.add_argument(
+        "--seed",
+        type=int,
+        default=HELD_OUT_SEED,
+        help=f"first episode seed (default {HELD_OUT_SEED}, held out)",
+    )
+    parser.add_argument("--out", default="results/evaluate", help="output folder")
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    try:
+        if args.episodes < 1:
+            raise UsageError(f"--episodes must be >= 1; got {args.episodes}")
+        scenarios = args.scenarios or scenario_names()
+        for s in scenarios:
+            load_scenario(s)
+        policies = args.policies or (["zero", "ctc"] + shipped_agents())
+        t0 = time.perf_counter()
+        rows = evaluate(
+            scenarios, policies, args.episodes, args.seed, Path(args.out), progress=not args.no_progress
+        )
+    except UsageError as exc:
+        print(f"evaluate: error: {exc}", file=sys.stderr)
+        return 2
+    print(results_table(rows))
+    print(
+        f"wrote {args.out}/results.json, results.md and {len(scenarios) + 1} PNGs "
+        f"in {time.perf_counter() - t0:.1f} s"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,2 @@
+# The paper's Fig. 3 task: unbounded force, nominal plant.
+{}

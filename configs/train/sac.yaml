@@ -1,0 +1,22 @@
+# SAC hyper-parameters (see ppo.yaml for the layout).
+default:
+  n_envs: 1
+  policy: MlpPolicy
+  learning_rate: 3.0e-4
+  buffer_size: 300000
+  learning_starts: 5000
+  batch_size: 256
+  tau: 0.005
+  gamma: 0.99
+  train_freq: 1
+  gradient_steps: 1
+  policy_kwargs: {net_arch: [256, 256], log_std_init: -2.0}
+  normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0}
+  eval_freq: 25000
+  eval_episodes: 2
+  checkpoint_freq: 50000
+  env_kwargs: {}
+ctc_gym:CartPoleNatCoordResidual-v0: {}
+scenarios:
+  payload_heavy: {env_kwargs: {residual_scale: 0.2}}
+  friction: {env_kwargs: {residual_scale: 0.5}}
