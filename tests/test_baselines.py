@@ -1,0 +1,92 @@
+"""Smoke and behaviour tests of the baseline scripts, run in subprocesses with tiny budgets."""
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from baselines.common import MODEL_DIR, shipped_agents
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def _run(*args, timeout=600):
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
+                          timeout=timeout, cwd=ROOT)
+
+
+def test_evaluate_writes_results(tmp_path):
+    out = tmp_path / "ev"
+    p = _run("baselines.evaluate", "--scenarios", "paper,paper_saturated", "--policies", "zero,ctc",
+             "--episodes", "1", "--out", str(out), "--no-progress")
+    assert p.returncode == 0, p.stderr
+    rows = json.loads((out / "results.json").read_text())
+    assert {(r["scenario"], r["policy"]) for r in rows} == {
+        ("paper", "zero"), ("paper", "ctc"), ("paper_saturated", "zero"), ("paper_saturated", "ctc")}
+    cell = {(r["scenario"], r["policy"]): r["metrics"]["rms_x2_error_mm"]["mean"] for r in rows}
+    assert cell[("paper", "ctc")] == pytest.approx(0.335, abs=0.01)  # the paper's Fig. 3 run
+    assert cell[("paper_saturated", "ctc")] == pytest.approx(32.9, abs=0.5)
+    assert cell[("paper", "zero")] > 100
+    assert "| paper |" in (out / "results.md").read_text()
+    assert (out / "paper.png").stat().st_size > 10_000 and (out / "summary.png").is_file()
+
+
+def test_evaluate_is_deterministic(tmp_path):
+    outs = []
+    for k in range(2):
+        out = tmp_path / f"ev{k}"
+        p = _run("baselines.evaluate", "--scenarios", "noisy", "--policies", "ctc", "--episodes",
+                 "2", "--seed", "7", "--out", str(out), "--no-progress")
+        assert p.returncode == 0, p.stderr
+        outs.append(json.loads((out / "results.json").read_text()))
+    assert outs[0] == outs[1]
+
+
+@pytest.mark.parametrize(
+    "args, needle",
+    [(("baselines.evaluate", "--scenarios", "moon"), "unknown scenario"),
+     (("baselines.evaluate", "--policies", "does/not/exist.zip"), "not found"),
+     (("baselines.evaluate", "--episodes", "0"), "--episodes"),
+     (("baselines.train_residual", "--timesteps", "-5"), "--timesteps"),
+     (("baselines.train_residual", "--scenario", "moon"), "unknown scenario")],
+)
+def test_bad_arguments_exit_nonzero_with_one_line(args, needle):
+    p = _run(*args)
+    assert p.returncode != 0
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0], p.stderr
+
+
+def test_train_smoke_and_resume_continues(tmp_path):
+    out = tmp_path / "run"
+    p = _run("baselines.train_residual", "--algo", "ppo", "--scenario", "paper_saturated",
+             "--timesteps", "4096", "--seed", "1", "--out", str(out), "--no-progress")
+    assert p.returncode == 0, p.stderr
+    for name in ("config.yml", "args.yml", "command.txt", "progress.csv", "best_model.zip",
+                 "vecnormalize.pkl", "checkpoints/model_4096.zip"):
+        assert (out / name).is_file(), name
+    p = _run("baselines.train_residual", "--algo", "ppo", "--scenario", "paper_saturated",
+             "--timesteps", "8192", "--seed", "1", "--out", str(out), "--resume", "--no-progress")
+    assert p.returncode == 0, p.stderr
+    assert "resuming from model_4096.zip at 4096 timesteps" in p.stdout
+    assert "8192 timesteps (4096 this run" in p.stdout
+    assert (out / "checkpoints" / "model_8192.zip").is_file()
+
+
+@pytest.mark.skipif(not shipped_agents(), reason="no shipped agents in baselines/models")
+@pytest.mark.parametrize("path", shipped_agents() or ["none"])
+def test_shipped_models_load_and_run(path, tmp_path):
+    import gymnasium as gym
+    import numpy as np
+
+    from baselines.common import RESIDUAL_ID, AgentPolicy, load_scenario, rollout
+
+    agent = AgentPolicy(path)
+    scenario = Path(path).name
+    env = gym.make(RESIDUAL_ID, **{**load_scenario(scenario), **agent.env_kwargs})
+    rec = rollout(env, agent, seed=123)
+    m = rec.metrics()
+    assert m["steps"] == 1500 and np.isfinite(m["rms_x2_error_mm"])
+    assert (MODEL_DIR / scenario / "vecnormalize.pkl").is_file()
