@@ -119,11 +119,17 @@ def _read_algo(path: Path) -> str:
 
 
 def make_policy(spec: str, env: gym.Env | None = None):
-    """``zero``, ``ctc`` or a path to a model file/folder."""
+    """``zero``, ``ctc``, ``lqr`` or a path to a model file/folder."""
     if spec == "zero":
         return ZeroPolicy()
     if spec == "ctc":
         return ReferenceControllerPolicy()
+    if spec == "lqr":
+        from ctc_gym.policies import LQRTrackingPolicy
+
+        pol = LQRTrackingPolicy(env or gym.make(PLAIN_ID))
+        pol.env_id = PLAIN_ID
+        return pol
     if spec == "ctc-obs":  # the same controller through ComputedTorquePolicy on the plain env
         pol = ComputedTorquePolicy(env or gym.make(PLAIN_ID))
         pol.env_id = PLAIN_ID
@@ -141,6 +147,8 @@ def rollout(env: gym.Env, policy, seed: int) -> EpisodeRecorder:
     rec = EpisodeRecorder(opts.h, opts.plant_model)
     obs, info = env.reset(seed=seed)
     rec.start(info)
+    if hasattr(policy, "on_reset"):
+        policy.on_reset(info)
     state, start = None, True
     while True:
         action, state = policy.predict(obs, state, np.array([start]), deterministic=True)

@@ -4,7 +4,8 @@
                                  [--seed S] [--out DIR]
 
 With no arguments: every scenario in configs/scenarios/, the baselines ``zero`` (no force) and
-``ctc`` (the paper's controller) and every shipped agent in baselines/models/, on held-out seeds
+``ctc`` (the paper's controller), ``lqr`` (LQR tracking of the analytical trajectory, see
+ctc_gym.policies.LQRTrackingPolicy) and every shipped agent in baselines/models/, on held-out seeds
 (S = 100000 upwards: never used in training or model selection). Writes DIR/results.json,
 DIR/results.md (scenario × policy table of the primary score, RMS x2 error in mm),
 DIR/<scenario>.png (payload error and force of each policy, first episode, with the analytical
@@ -84,7 +85,7 @@ def evaluate(
 
 
 def _label(spec: str) -> str:
-    return spec if spec in ("zero", "ctc", "ctc-obs") else Path(spec).name.replace(".zip", "")
+    return spec if spec in ("zero", "ctc", "lqr", "ctc-obs") else Path(spec).name.replace(".zip", "")
 
 
 def results_table(rows: list[dict[str, Any]]) -> str:
@@ -199,7 +200,7 @@ def main(argv: list[str] | None = None) -> int:
         scenarios = args.scenarios or scenario_names()
         for s in scenarios:
             load_scenario(s)
-        policies = args.policies or (["zero", "ctc"] + shipped_agents())
+        policies = args.policies or (["zero", "ctc", "lqr"] + shipped_agents())
         t0 = time.perf_counter()
         rows = evaluate(
             scenarios, policies, args.episodes, args.seed, Path(args.out), progress=not args.no_progress

@@ -13,18 +13,33 @@ ROOT = Path(__file__).resolve().parents[1]
 
 
 def _run(*args, timeout=600):
-    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
-                          timeout=timeout, cwd=ROOT)
+    return subprocess.run(
+        [sys.executable, "-m", *args], capture_output=True, text=True, timeout=timeout, cwd=ROOT
+    )
 
 
 def test_evaluate_writes_results(tmp_path):
     out = tmp_path / "ev"
-    p = _run("baselines.evaluate", "--scenarios", "paper,paper_saturated", "--policies", "zero,ctc",
-             "--episodes", "1", "--out", str(out), "--no-progress")
+    p = _run(
+        "baselines.evaluate",
+        "--scenarios",
+        "paper,paper_saturated",
+        "--policies",
+        "zero,ctc",
+        "--episodes",
+        "1",
+        "--out",
+        str(out),
+        "--no-progress",
+    )
     assert p.returncode == 0, p.stderr
     rows = json.loads((out / "results.json").read_text())
     assert {(r["scenario"], r["policy"]) for r in rows} == {
-        ("paper", "zero"), ("paper", "ctc"), ("paper_saturated", "zero"), ("paper_saturated", "ctc")}
+        ("paper", "zero"),
+        ("paper", "ctc"),
+        ("paper_saturated", "zero"),
+        ("paper_saturated", "ctc"),
+    }
     cell = {(r["scenario"], r["policy"]): r["metrics"]["rms_x2_error_mm"]["mean"] for r in rows}
     assert cell[("paper", "ctc")] == pytest.approx(0.335, abs=0.01)  # the paper's Fig. 3 run
     assert cell[("paper_saturated", "ctc")] == pytest.approx(32.9, abs=0.5)
@@ -37,8 +52,20 @@ def test_evaluate_is_deterministic(tmp_path):
     outs = []
     for k in range(2):
         out = tmp_path / f"ev{k}"
-        p = _run("baselines.evaluate", "--scenarios", "noisy", "--policies", "ctc", "--episodes",
-                 "2", "--seed", "7", "--out", str(out), "--no-progress")
+        p = _run(
+            "baselines.evaluate",
+            "--scenarios",
+            "noisy",
+            "--policies",
+            "ctc",
+            "--episodes",
+            "2",
+            "--seed",
+            "7",
+            "--out",
+            str(out),
+            "--no-progress",
+        )
         assert p.returncode == 0, p.stderr
         outs.append(json.loads((out / "results.json").read_text()))
     assert outs[0] == outs[1]
@@ -46,11 +73,13 @@ def test_evaluate_is_deterministic(tmp_path):
 
 @pytest.mark.parametrize(
     "args, needle",
-    [(("baselines.evaluate", "--scenarios", "moon"), "unknown scenario"),
-     (("baselines.evaluate", "--policies", "does/not/exist.zip"), "not found"),
-     (("baselines.evaluate", "--episodes", "0"), "--episodes"),
-     (("baselines.train_residual", "--timesteps", "-5"), "--timesteps"),
-     (("baselines.train_residual", "--scenario", "moon"), "unknown scenario")],
+    [
+        (("baselines.evaluate", "--scenarios", "moon"), "unknown scenario"),
+        (("baselines.evaluate", "--policies", "does/not/exist.zip"), "not found"),
+        (("baselines.evaluate", "--episodes", "0"), "--episodes"),
+        (("baselines.train_residual", "--timesteps", "-5"), "--timesteps"),
+        (("baselines.train_residual", "--scenario", "moon"), "unknown scenario"),
+    ],
 )
 def test_bad_arguments_exit_nonzero_with_one_line(args, needle):
     p = _run(*args)
@@ -61,14 +90,46 @@ def test_bad_arguments_exit_nonzero_with_one_line(args, needle):
 
 def test_train_smoke_and_resume_continues(tmp_path):
     out = tmp_path / "run"
-    p = _run("baselines.train_residual", "--algo", "ppo", "--scenario", "paper_saturated",
-             "--timesteps", "4096", "--seed", "1", "--out", str(out), "--no-progress")
+    p = _run(
+        "baselines.train_residual",
+        "--algo",
+        "ppo",
+        "--scenario",
+        "paper_saturated",
+        "--timesteps",
+        "4096",
+        "--seed",
+        "1",
+        "--out",
+        str(out),
+        "--no-progress",
+    )
     assert p.returncode == 0, p.stderr
-    for name in ("config.yml", "args.yml", "command.txt", "progress.csv", "best_model.zip",
-                 "vecnormalize.pkl", "checkpoints/model_4096.zip"):
+    for name in (
+        "config.yml",
+        "args.yml",
+        "command.txt",
+        "progress.csv",
+        "best_model.zip",
+        "vecnormalize.pkl",
+        "checkpoints/model_4096.zip",
+    ):
         assert (out / name).is_file(), name
-    p = _run("baselines.train_residual", "--algo", "ppo", "--scenario", "paper_saturated",
-             "--timesteps", "8192", "--seed", "1", "--out", str(out), "--resume", "--no-progress")
+    p = _run(
+        "baselines.train_residual",
+        "--algo",
+        "ppo",
+        "--scenario",
+        "paper_saturated",
+        "--timesteps",
+        "8192",
+        "--seed",
+        "1",
+        "--out",
+        str(out),
+        "--resume",
+        "--no-progress",
+    )
     assert p.returncode == 0, p.stderr
     assert "resuming from model_4096.zip at 4096 timesteps" in p.stdout
     assert "8192 timesteps (4096 this run" in p.stdout

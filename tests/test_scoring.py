@@ -7,9 +7,16 @@ from ctc_gym.scoring import METRICS, PRIMARY, episode_metrics, summarize
 def _series(T=1000, h=0.01):
     t = np.arange(1, T + 1) * h
     return t, dict(
-        x2_error=np.zeros(T), x1=np.zeros(T), x1_ref=np.zeros(T), psi=np.zeros(T),
-        psi_ref=np.zeros(T), force=np.zeros(T), force_ref=np.zeros(T),
-        saturated=np.zeros(T, dtype=bool), constraint_residual=np.zeros(T))
+        x2_error=np.zeros(T),
+        x1=np.zeros(T),
+        x1_ref=np.zeros(T),
+        psi=np.zeros(T),
+        psi_ref=np.zeros(T),
+        force=np.zeros(T),
+        force_ref=np.zeros(T),
+        saturated=np.zeros(T, dtype=bool),
+        constraint_residual=np.zeros(T),
+    )
 
 
 def test_known_answers_on_synthetic_signals():
