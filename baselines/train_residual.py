@@ -104,14 +104,14 @@ class _Trainer:
         self.env_kwargs = {**load_scenario(args.scenario), **(self.hp.get("env_kwargs") or {})}
 
     def make_vec_env(self, seed: int):
-        from stable_baselines3.common.monitor import Monitor
-        from stable_baselines3.common.vec_env import DummyVecEnv
+        """The native vector env (all sub-envs in one compiled call) behind SB3's VecEnv API."""
+        from stable_baselines3.common.vec_env import VecMonitor
 
-        n = int(self.hp.get("n_envs", 1))
-        fns = [lambda: Monitor(gym.make(RESIDUAL_ID, **self.env_kwargs)) for _ in range(n)]
-        venv = DummyVecEnv(fns)
+        from ctc_gym.sb3 import NativeVecEnv
+
+        venv = NativeVecEnv(int(self.hp.get("n_envs", 1)), residual=True, **self.env_kwargs)
         venv.seed(1000 * seed)
-        return venv
+        return VecMonitor(venv)
 
     def build(self, venv):
         from stable_baselines3 import PPO, SAC, TD3

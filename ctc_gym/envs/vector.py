@@ -134,6 +134,15 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         self._autoreset = terminated | truncated
         return sim.obs.copy(), rewards, terminated, truncated, infos
 
+    def reset_done(self, mask: np.ndarray) -> np.ndarray:
+        """Reset now the sub-envs in ``mask`` that ended at the last step (instead of at the next
+        step), drawing from their own generators; returns the whole observation batch. Used by
+        :class:`ctc_gym.sb3.NativeVecEnv`, whose SB3 semantics reset in the same step."""
+        for i in np.flatnonzero(np.asarray(mask, dtype=bool)):
+            self._sim.reset_env(int(i), self._rngs[i], None)
+            self._autoreset[i] = False
+        return self._sim.obs.copy()
+
     def _infos(self, active: np.ndarray, reset: bool = False) -> dict[str, Any]:
         sim = self._sim
         opts = self.options
