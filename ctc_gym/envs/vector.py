@@ -67,6 +67,8 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         self._rngs: list[np.random.Generator] | None = None
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
         self._all = np.ones(self.num_envs, dtype=bool)
+        self._all_true = np.ones(self.num_envs, dtype=bool)
+        self._all_true.setflags(write=False)
         self._clipped = np.zeros(self.num_envs, dtype=bool)
         model = opts.nominal
         lay = layout(model)
@@ -182,7 +184,7 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
                 info["_termination_reason"] = ended
         for key in list(info):
             if not key.startswith("_") and f"_{key}" not in info:
-                info[f"_{key}"] = np.ones(B, dtype=bool)
+                info[f"_{key}"] = self._all_true  # shared, read-only: every sub-env has the key
         return info
 
     def render(self):
