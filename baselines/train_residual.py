@@ -143,12 +143,14 @@ class _Trainer:
         return summarize(eps)[PRIMARY]["mean"]
 
     def run(self) -> int:
+        import numba
         import torch
         from stable_baselines3.common.callbacks import BaseCallback
         from stable_baselines3.common.logger import configure
         from stable_baselines3.common.vec_env import VecNormalize
 
-        torch.set_num_threads(1)
+        torch.set_num_threads(1)  # steady when other runs share the cores (DESIGN.md)
+        numba.set_num_threads(1)  # the env batch is small: one thread (see SimBatch.step_all)
         args, out, hp = self.args, self.out, self.hp
         ckpt_dir = out / "checkpoints"
         ckpt_dir.mkdir(parents=True, exist_ok=True)

@@ -550,11 +550,18 @@ class SimBatch:
     def step_one(self, b: int) -> None:
         self.ek.step_one(b, *self._args())
 
+    #: Below this many envs the batch is stepped on one thread: starting the thread team costs
+    #: more than it saves (and busy-waiting threads steal the cores of parallel training runs).
+    PARALLEL_MIN = 64
+
     def step_all(self, active: np.ndarray) -> None:
         import numba
 
-        chunks = min(self.B, 4 * numba.get_num_threads())
-        self.ek.step_batch(chunks, active, *self._args())
+        threads = numba.get_num_threads()
+        if self.B < self.PARALLEL_MIN or threads == 1:
+            self.ek.step_range(0, self.B, active, *self._args())
+        else:
+            self.ek.step_batch(min(self.B, 4 * threads), active, *self._args())
 
     # ------------------------------------------------------------------ info helpers
     def newton_stats(self, b: int) -> tuple[int, float, bool]:
