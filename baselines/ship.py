@@ -1,6 +1,6 @@
 """Copy a training run's best model and its records into baselines/models/<name>/.
 
-    python -m baselines.ship runs/ppo_paper_saturated_s0 --as paper_saturated
+python -m baselines.ship runs/ppo_paper_saturated_s0 --as paper_saturated
 """
 
 from __future__ import annotations
@@ -12,15 +12,25 @@ from pathlib import Path
 
 from .common import MODEL_DIR
 
-FILES = ("best_model.zip", "vecnormalize.pkl", "env_kwargs.yml", "algo.txt", "config.yml",
-         "args.yml", "command.txt", "eval.csv", "learning_curve.png")
+FILES = (
+    "best_model.zip",
+    "vecnormalize.pkl",
+    "env_kwargs.yml",
+    "algo.txt",
+    "config.yml",
+    "args.yml",
+    "command.txt",
+    "eval.csv",
+    "learning_curve.png",
+)
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m baselines.ship", description=__doc__)
     parser.add_argument("run", type=Path, help="a run folder of baselines.train_residual")
-    parser.add_argument("--as", dest="name", required=True,
-                        help="the scenario the agent is shipped for (its folder name)")
+    parser.add_argument(
+        "--as", dest="name", required=True, help="the scenario the agent is shipped for (its folder name)"
+    )
     args = parser.parse_args(argv)
     missing = [f for f in FILES[:2] if not (args.run / f).is_file()]
     if missing:

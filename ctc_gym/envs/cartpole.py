@@ -10,14 +10,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..trajectory import ArctanTrajectory
 from .core import (
     TERMINATION_REASONS,
     SimBatch,
+    info_columns,
     layout,
     observation_slices,
     observation_space,
     parse_options,
+    reset_trajectory,
 )
 
 
@@ -156,43 +157,15 @@ class CartPoleNatCoordEnv(gym.Env):
         self.obs_slices = observation_slices(opts)
         self._renderer = None
         self._needs_reset = True
-        model = opts.nominal
-        lay = layout(model)
-        # (info key, column of the episode-table row) for the reference values reported in info
-        self._err_cols = [
-            (f"{model.coordinate_names[c]}_error", c, lay["pos"].start + j)
-            for j, c in enumerate(model.controlled)
-        ]
-        self._ref_cols = [
-            (f"{model.coordinate_names[j]}_ref", lay["q_ref"].start + j) for j in model.uncontrolled
-        ]
-        self._ref_cols += [
-            (f"{name}_ref", lay["derived_ref"].start + j) for j, name in enumerate(model.derived_names)
-        ]
+        lay = layout(opts.nominal)
+        self._err_cols, self._ref_cols = info_columns(opts.nominal)
         self._force_ref_cols = lay["force_ref"]
         self._pos_col = lay["pos"].start
 
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         super().reset(seed=seed)
-        traj = None
-        if options is not None:
-            if not isinstance(options, dict) or set(options) - {"trajectory"}:
-                raise ValueError(f"reset options must be {{'trajectory': ...}}; got {options!r}")
-            if "trajectory" in options:
-                raw = options["trajectory"]
-                traj = (
-                    raw
-                    if isinstance(raw, ArctanTrajectory)
-                    else ArctanTrajectory.from_dict(
-                        dict(raw, duration=raw.get("duration", self.options.trajectory.duration))
-                    )
-                )
-                if abs(traj.duration - self.options.trajectory.duration) > 1e-12:
-                    raise ValueError(
-                        "reset options: trajectory.duration must equal the env's "
-                        f"({self.options.trajectory.duration:g} s)"
-                    )
+        traj = reset_trajectory(options, self.options)
         self._sim.reset_env(0, self.np_random, traj)
         self._needs_reset = False
         if self.render_mode == "human":

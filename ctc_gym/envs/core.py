@@ -574,12 +574,38 @@ class SimBatch:
 
 
 def observation_size(opts: EnvOptions) -> int:
-    m = opts.nominal
-    n, l, d = m.n, m.l, len(m.derived_names)  # noqa: E741
-    size = 2 * n + 3 * l + 2 * l + d + 1 + opts.preview_offsets.size * l
-    if opts.residual:
-        size += l + 2 * n
-    return size
+    """Length of the observation vector."""
+    return max(s.stop for s in observation_slices(opts).values())
+
+
+def reset_trajectory(options: dict[str, Any] | None, opts: EnvOptions) -> ArctanTrajectory | None:
+    """The trajectory that ``reset(options=...)`` asks for, validated, or None."""
+    if options is None:
+        return None
+    if not isinstance(options, dict) or set(options) - {"trajectory"}:
+        raise ValueError(f"reset options must be {{'trajectory': ...}}; got {options!r}")
+    if "trajectory" not in options:
+        return None
+    raw = options["trajectory"]
+    duration = opts.trajectory.duration
+    if isinstance(raw, ArctanTrajectory):
+        traj = raw
+    else:
+        traj = ArctanTrajectory.from_dict(dict(raw, duration=raw.get("duration", duration)))
+    if abs(traj.duration - duration) > 1e-12:
+        raise ValueError(f"reset options: trajectory.duration must equal the env's ({duration:g} s)")
+    return traj
+
+
+def info_columns(model: NatCoordModel) -> tuple[list, list]:
+    """Where the per-step ``info`` values live in an episode-table row: ``(errors, refs)`` with
+    errors = [(key, coordinate index, desired column)] and refs = [(key, column)]."""
+    lay = layout(model)
+    names = model.coordinate_names
+    errors = [(f"{names[c]}_error", c, lay["pos"].start + j) for j, c in enumerate(model.controlled)]
+    refs = [(f"{names[j]}_ref", lay["q_ref"].start + j) for j in model.uncontrolled]
+    refs += [(f"{d}_ref", lay["derived_ref"].start + j) for j, d in enumerate(model.derived_names)]
+    return errors, refs
 
 
 def observation_labels(opts: EnvOptions) -> list[tuple[str, str]]:

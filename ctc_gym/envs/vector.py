@@ -10,14 +10,15 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from ..trajectory import ArctanTrajectory
 from .core import (
     TERMINATION_REASONS,
     SimBatch,
+    info_columns,
     layout,
     observation_slices,
     observation_space,
     parse_options,
+    reset_trajectory,
 )
 
 
@@ -70,19 +71,8 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         self._all_true = np.ones(self.num_envs, dtype=bool)
         self._all_true.setflags(write=False)
         self._clipped = np.zeros(self.num_envs, dtype=bool)
-        model = opts.nominal
-        lay = layout(model)
-        self._err_cols = [
-            (f"{model.coordinate_names[c]}_error", c, lay["pos"].start + j)
-            for j, c in enumerate(model.controlled)
-        ]
-        self._ref_cols = [
-            (f"{model.coordinate_names[j]}_ref", lay["q_ref"].start + j) for j in model.uncontrolled
-        ]
-        self._ref_cols += [
-            (f"{name}_ref", lay["derived_ref"].start + j) for j, name in enumerate(model.derived_names)
-        ]
-        self._force_ref_cols = lay["force_ref"]
+        self._err_cols, self._ref_cols = info_columns(opts.nominal)
+        self._force_ref_cols = layout(opts.nominal)["force_ref"]
         self._renderer = None
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
@@ -95,19 +85,7 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
         elif self._rngs is None:
             self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
-        traj = None
-        if options is not None:
-            if not isinstance(options, dict) or set(options) - {"trajectory"}:
-                raise ValueError(f"reset options must be {{'trajectory': ...}}; got {options!r}")
-            if "trajectory" in options:
-                raw = options["trajectory"]
-                traj = (
-                    raw
-                    if isinstance(raw, ArctanTrajectory)
-                    else ArctanTrajectory.from_dict(
-                        dict(raw, duration=raw.get("duration", self.options.trajectory.duration))
-                    )
-                )
+        traj = reset_trajectory(options, self.options)
         for i in range(self.num_envs):
             self._sim.reset_env(i, self._rngs[i], traj)
         self._autoreset[:] = False
