@@ -79,3 +79,16 @@ def jderiv2(a, order):
     for k in range(order + 1):
         c[k] = (k + 2) * (k + 1) * a[k + 2]
     return c
+
+
+@njit(cache=True)
+def jsqrt(a, order):
+    """sqrt(a) to ``order``; a[0] > 0."""
+    s = np.zeros(order + 1)
+    s[0] = math.sqrt(a[0])
+    for k in range(1, order + 1):
+        acc = a[k]
+        for j in range(1, k):
+            acc -= s[j] * s[k - j]
+        s[k] = acc / (2.0 * s[0])
+    return s

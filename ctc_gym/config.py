@@ -5,6 +5,8 @@ Schema (every key optional; defaults are the paper's, Fig. 3)::
     name: unbounded                 # case name used for output files
     system: cartpole                # which model (see SYSTEMS)
     model: {m1: 1.0, m2: 1.0, L: 1.0, g: 9.81}              # + viscous, coulomb, coulomb_smoothing
+    # (system: crane_hoist: model {m1, m2, m_w, g, ...}; trajectory {duration, x2: {x0, moves},
+    #  z2: {x0, moves}}, see configs/crane_hoist.yaml)
     controller: {Kp: [8.0, 0.8, 0.8], Kd: [20.0, 4.0, 4.0], h: 0.01,
                  tol_residual: 1.0e-9, tol_step: 1.0e-9, max_iterations: 20}
     plant: {alpha: 5.0, beta: 5.0, force_limit: null, substeps: 2}
@@ -28,11 +30,15 @@ from ._validation import gain_matrix, non_negative, positive, positive_int
 from .controller import ComputedTorqueController
 from .models.base import NatCoordModel
 from .models.cartpole import CartPoleModel
+from .models.crane import CraneHoistModel
 from .plant import Plant, check_force_limit
 from .trajectory import ArctanTrajectory
 
 #: Model classes by the config's ``system`` name.
-SYSTEMS: dict[str, Callable[..., NatCoordModel]] = {"cartpole": CartPoleModel}
+SYSTEMS: dict[str, Callable[..., NatCoordModel]] = {
+    "cartpole": CartPoleModel,
+    "crane_hoist": CraneHoistModel,
+}
 
 _CONTROLLER_DEFAULTS: dict[str, Any] = {
     "Kp": [8.0, 0.8, 0.8],
@@ -71,7 +77,7 @@ class Config:
     model: dict[str, float] = field(default_factory=dict)
     controller: dict[str, Any] = field(default_factory=lambda: dict(_CONTROLLER_DEFAULTS))
     plant: dict[str, Any] = field(default_factory=lambda: dict(_PLANT_DEFAULTS))
-    trajectory: ArctanTrajectory = field(default_factory=ArctanTrajectory)
+    trajectory: Any = field(default_factory=ArctanTrajectory)  # the system's path type
 
     def __post_init__(self) -> None:
         if not isinstance(self.name, str) or not self.name or "/" in self.name:
@@ -107,13 +113,17 @@ class Config:
         if unknown:
             raise ValueError(f"unknown key(s) {sorted(unknown)} in config; allowed: {sorted(_TOP_KEYS)}")
         traj = data.get("trajectory", {}) or {}
+        system = data.get("system", "cartpole")
+        if system not in SYSTEMS:
+            raise ValueError(f"system must be one of {sorted(SYSTEMS)}; got {system!r}")
+        parse = getattr(SYSTEMS[system], "trajectory_from_dict", ArctanTrajectory.from_dict)
         return cls(
             name=data.get("name", "unbounded"),
             system=data.get("system", "cartpole"),
             model=_section(data, "model", None),
             controller=_section(data, "controller", _CONTROLLER_DEFAULTS),
             plant=_section(data, "plant", _PLANT_DEFAULTS),
-            trajectory=ArctanTrajectory.from_dict(traj),
+            trajectory=parse(traj),
         )
 
     @classmethod

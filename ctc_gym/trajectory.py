@@ -145,3 +145,66 @@ def _as_move(mv: Any, prefix: str) -> Move:
         return Move(**mv)
     except ValueError as exc:
         raise ValueError(f"{prefix}.{exc}") from None
+
+
+@dataclass(frozen=True)
+class PathTrajectory:
+    """A planar path: one :class:`ArctanTrajectory` per controlled coordinate (same duration).
+
+    ``path(t, order)`` is an array (order + 1, l, *shape(t)): derivative n of component j.
+    Config schema: ``{duration: 15, x2: {x0: 0, moves: [...]}, z2: {x0: -1.5, moves: [...]}}``
+    (component names as the model's controlled coordinates).
+    """
+
+    components: tuple[ArctanTrajectory, ...]
+    names: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        if len(self.components) != len(self.names) or not self.components:
+            raise ValueError("trajectory: one component per controlled coordinate is needed")
+        durations = {c.duration for c in self.components}
+        if len(durations) != 1:
+            raise ValueError(f"trajectory: all components must have the same duration; got {durations}")
+
+    @property
+    def duration(self) -> float:
+        return self.components[0].duration
+
+    @classmethod
+    def from_dict(
+        cls, data: dict[str, Any], names: tuple[str, ...], prefix: str = "trajectory"
+    ) -> PathTrajectory:
+        if not isinstance(data, dict):
+            raise ValueError(f"{prefix} must be a mapping; got {data!r}")
+        allowed = {"duration", *names}
+        unknown = set(data) - allowed
+        if unknown:
+            raise ValueError(f"unknown key(s) {sorted(unknown)} in {prefix}; allowed: {sorted(allowed)}")
+        duration = data.get("duration", 15.0)
+        comps = []
+        for name in names:
+            sub = data.get(name)
+            if sub is None:
+                raise ValueError(f"{prefix}.{name} is required: {{x0, moves}} of that coordinate")
+            if not isinstance(sub, dict):
+                raise ValueError(f"{prefix}.{name} must be a mapping {{x0, moves}}; got {sub!r}")
+            comps.append(ArctanTrajectory.from_dict(dict(sub, duration=duration), prefix=f"{prefix}.{name}"))
+        return cls(components=tuple(comps), names=tuple(names))
+
+    def to_dict(self) -> dict[str, Any]:
+        out: dict[str, Any] = {"duration": self.duration}
+        for name, comp in zip(self.names, self.components):
+            d = comp.to_dict()
+            d.pop("duration")
+            out[name] = d
+        return out
+
+    def taylor(self, t: np.ndarray | float, order: int) -> np.ndarray:
+        """Taylor coefficients, (order + 1, l, *shape(t))."""
+        return np.stack([c.taylor(t, order) for c in self.components], axis=1)
+
+    def __call__(self, t: np.ndarray | float, order: int = 0) -> np.ndarray:
+        return np.stack([c(t, order) for c in self.components], axis=1)
+
+    def time_grid(self, h: float) -> np.ndarray:
+        return self.components[0].time_grid(h)

@@ -2,5 +2,6 @@
 
 from .base import ModelKernels, NatCoordModel
 from .cartpole import CartPoleModel
+from .crane import CraneHoistModel
 
-__all__ = ["CartPoleModel", "ModelKernels", "NatCoordModel"]
+__all__ = ["CartPoleModel", "CraneHoistModel", "ModelKernels", "NatCoordModel"]

@@ -1,0 +1,266 @@
+"""A second system through the same formalism: the hoisting gantry crane (two inputs).
+
+Coordinates ``q = [x1, x2, z2, ℓ]`` (m): cart position, payload x and z (z up), rope length, wound
+by a winch of reflected inertia m_w = J/r². One geometric constraint, the rope:
+
+    φ(q) = ½[(x2 − x1)² + z2² − ℓ²] = 0,   Φ_q = [x1 − x2, x2 − x1, z2, −ℓ]
+    M = diag(m1, m2, m2, m_w),   Q = [−c ẋ1 − F_c tanh(ẋ1/v_c), 0, −m2 g, 0],
+    H = [[1, 0], [0, 0], [0, 0], [0, 1]],  u = [F1 (cart), F2 (winch, along ℓ)]
+
+The winch's own gravity is not modelled (a drum turning about a horizontal axis does no work
+against gravity), so Q has no ℓ entry. Two inputs, three degrees of freedom: under-actuated by
+one. Servo constraints x2 = x2ᵈ(t), z2 = z2ᵈ(t): q_c = [x2, z2], q_u = [x1, ℓ].
+
+The system is differentially flat with the payload position as flat output: the rope points
+along the payload's acceleration minus gravity, so x1, ℓ, λ and both forces follow algebraically
+from x2ᵈ, z2ᵈ and their derivatives up to 4th order (:func:`flat_reference`).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import ClassVar
+
+import numpy as np
+from numba import njit
+
+from .._jets import jdiv, jmul, jsqrt
+from .._validation import non_negative, positive
+from .base import ModelKernels, NatCoordModel
+
+_M1, _M2, _MW, _G, _VISC, _COUL, _VEPS = range(7)
+
+
+@njit(cache=True)
+def _phi(q, p, out):
+    dx = q[1] - q[0]
+    out[0] = 0.5 * (dx * dx + q[2] * q[2] - q[3] * q[3])
+
+
+@njit(cache=True)
+def _phi_q(q, p, out):
+    out[0, 0] = q[0] - q[1]
+    out[0, 1] = q[1] - q[0]
+    out[0, 2] = q[2]
+    out[0, 3] = -q[3]
+
+
+@njit(cache=True)
+def _gamma(q, v, p, out):
+    dv = v[1] - v[0]
+    out[0] = dv * dv + v[2] * v[2] - v[3] * v[3]
+
+
+@njit(cache=True)
+def _contraction(q, lam, u, p, out):
+    # ∂(Φ_qᵀλ)/∂q = λ Φ_qq, Φ_qq = [[1, −1, 0, 0], [−1, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, −1]]
+    a = lam[0]
+    for i in range(4):
+        for j in range(4):
+            out[i, j] = 0.0
+    out[0, 0] = a
+    out[0, 1] = -a
+    out[1, 0] = -a
+    out[1, 1] = a
+    out[2, 2] = a
+    out[3, 3] = -a
+
+
+@njit(cache=True)
+def _gen_force(q, v, p, out):
+    out[0] = -p[_VISC] * v[0] - p[_COUL] * math.tanh(v[0] / p[_VEPS])
+    out[1] = 0.0
+    out[2] = -p[_M2] * p[_G]
+    out[3] = 0.0
+
+
+@njit(cache=True)
+def _gen_force_jac(q, v, p, dq, dv):
+    for i in range(4):
+        for j in range(4):
+            dq[i, j] = 0.0
+            dv[i, j] = 0.0
+    th = math.tanh(v[0] / p[_VEPS])
+    dv[0, 0] = -p[_VISC] - p[_COUL] * (1.0 - th * th) / p[_VEPS]
+
+
+@njit(cache=True)
+def _input_matrix(q, p, out):
+    for i in range(4):
+        for j in range(2):
+            out[i, j] = 0.0
+    out[0, 0] = 1.0
+    out[3, 1] = 1.0
+
+
+@njit(cache=True)
+def _derived(q, p, out):
+    out[0] = math.atan2(q[1] - q[0], -q[2])  # rope angle θ from the vertical
+
+
+CRANE_KERNELS = ModelKernels(
+    phi=_phi,
+    phi_q=_phi_q,
+    gamma=_gamma,
+    contraction=_contraction,
+    gen_force=_gen_force,
+    gen_force_jac=_gen_force_jac,
+    input_matrix=_input_matrix,
+    derived=_derived,
+)
+
+
+class CraneHoistModel(NatCoordModel):
+    """Gantry crane with a hoisting winch (see the module docstring).
+
+    Args:
+        m1: cart mass [kg], > 0.   m2: payload mass [kg], > 0.
+        m_w: reflected winch inertia J/r² [kg], > 0.   g: gravity [m/s²], > 0.
+        viscous, coulomb, coulomb_smoothing: cart friction as in the cart-pole (zero by default).
+    """
+
+    name: ClassVar[str] = "crane_hoist"
+    coordinate_names: ClassVar[tuple[str, ...]] = ("x1", "x2", "z2", "l")
+    coordinate_units: ClassVar[tuple[str, ...]] = ("m", "m", "m", "m")
+    input_names: ClassVar[tuple[str, ...]] = ("F1", "F2")
+    input_units: ClassVar[tuple[str, ...]] = ("N", "N")
+    num_constraints: ClassVar[int] = 1
+    controlled: ClassVar[tuple[int, ...]] = (1, 2)
+    param_names: ClassVar[tuple[str, ...]] = (
+        "m1",
+        "m2",
+        "m_w",
+        "g",
+        "viscous",
+        "coulomb",
+        "coulomb_smoothing",
+    )
+    derived_names: ClassVar[tuple[str, ...]] = ("theta",)
+    derived_units: ClassVar[tuple[str, ...]] = ("rad",)
+    kernels: ClassVar[ModelKernels] = CRANE_KERNELS
+
+    def __init__(
+        self,
+        m1: float = 1.0,  # [kg]
+        m2: float = 1.0,  # [kg]
+        m_w: float = 0.1,  # [kg]
+        g: float = 9.81,  # [m/s^2]
+        viscous: float = 0.0,  # [N s/m]
+        coulomb: float = 0.0,  # [N]
+        coulomb_smoothing: float = 1e-3,  # [m/s]
+        *,
+        prefix: str = "model",
+    ) -> None:
+        values = [
+            positive(f"{prefix}.m1", m1),
+            positive(f"{prefix}.m2", m2),
+            positive(f"{prefix}.m_w", m_w),
+            positive(f"{prefix}.g", g),
+            non_negative(f"{prefix}.viscous", viscous),
+            non_negative(f"{prefix}.coulomb", coulomb),
+            positive(f"{prefix}.coulomb_smoothing", coulomb_smoothing),
+        ]
+        self.params = np.array(values, dtype=np.float64)
+        self.params.setflags(write=False)
+        self.mass_matrix = np.diag([values[_M1], values[_M2], values[_M2], values[_MW]])
+        self.mass_matrix.setflags(write=False)
+
+    def derived(self, q: np.ndarray) -> dict[str, np.ndarray]:
+        q = np.asarray(q, dtype=np.float64)
+        return {"theta": np.arctan2(q[..., 1] - q[..., 0], -q[..., 2])}
+
+    @staticmethod
+    def trajectory_from_dict(data: dict):
+        from ..trajectory import PathTrajectory
+
+        return PathTrajectory.from_dict(data, ("x2", "z2"))
+
+    def analytical_reference(self, trajectory, t: np.ndarray, **kwargs):
+        """The flatness-based exact inverse dynamics at times ``t`` (see :func:`flat_reference`)."""
+        return flat_reference(self, trajectory, t, **kwargs)
+
+
+#: Rope lengths the reference accepts [m] (the crane's working range).
+ROPE_RANGE = (0.5, 2.0)
+
+
+def flat_reference(model: CraneHoistModel, trajectory, t: np.ndarray, midpoints: bool = True):
+    """Exact inverse dynamics from the flat output (x2ᵈ, z2ᵈ), pointwise in time by Taylor-mode
+    differentiation: x1 = x2 − z2 ẍ2/(z̈2 + g), ℓ = √((x1 − x2)² + z2²), λ = −m2 (z̈2 + g)/z2,
+    F1 = m1 ẍ1 + (x1 − x2) λ − Q1(ẋ1), F2 = m_w ℓ̈ − ℓ λ.
+
+    Raises ``ValueError`` if the path needs the payload to fall faster than g (z̈2 + g ≤ 0), to
+    be above the cart (z2 ≥ 0) or a rope outside ``ROPE_RANGE``. ``midpoints`` is accepted for
+    interface compatibility (the solution is algebraic: there is no iteration to check).
+    """
+    from ..reference import ReferenceTrajectory
+
+    t = np.asarray(t, dtype=np.float64).reshape(-1)
+    K = 4
+    tay = trajectory.taylor(t, K + 2)  # (K + 3, 2, N)
+    N = t.size
+    g = model.param("g")
+    m1, m2, mw = (model.param(k) for k in ("m1", "m2", "m_w"))
+    out = np.empty((N, 3, 3))  # [x1, l, lam] x [value, d/dt, d2/dt2]
+    zdd_min = np.inf
+    z_max = -np.inf
+    for i in range(N):
+        x2 = tay[:, 0, i].copy()
+        z2 = tay[:, 1, i].copy()
+        x2dd = np.array([(k + 2) * (k + 1) * x2[k + 2] for k in range(K + 1)])
+        z2dd = np.array([(k + 2) * (k + 1) * z2[k + 2] for k in range(K + 1)])
+        den = z2dd.copy()
+        den[0] += g
+        zdd_min = min(zdd_min, den[0])
+        z_max = max(z_max, z2[0])
+        ratio = jdiv(x2dd, den, K)
+        x1 = x2[: K + 1] - jmul(z2[: K + 1], ratio, K)
+        dx = x1 - x2[: K + 1]
+        ell = jsqrt(jmul(dx, dx, K) + jmul(z2[: K + 1], z2[: K + 1], K), K)
+        lam = -m2 * jdiv(den, z2[: K + 1], K)
+        for r, jet in enumerate((x1, ell, lam)):
+            out[i, r] = (jet[0], jet[1], 2.0 * jet[2])
+    if not zdd_min > 0:
+        raise ValueError(
+            "trajectory: the payload would have to fall faster than gravity "
+            f"(min z2'' + g = {zdd_min:.3g} m/s^2); slow the lowering move down"
+        )
+    if not z_max < 0:
+        raise ValueError(f"trajectory: z2 must stay below the cart (z2 < 0); max z2 = {z_max:.3g} m")
+    lo, hi = ROPE_RANGE
+    ell = out[:, 1, 0]
+    if ell.min() < lo or ell.max() > hi:
+        raise ValueError(
+            f"trajectory: rope length {ell.min():.3g}..{ell.max():.3g} m leaves the "
+            f"crane's range [{lo}, {hi}] m"
+        )
+    xd = trajectory(t, 2)  # (3, 2, N)
+    x1, v1, a1 = out[:, 0, 0], out[:, 0, 1], out[:, 0, 2]
+    ell, vl, al = out[:, 1, 0], out[:, 1, 1], out[:, 1, 2]
+    lam = out[:, 2, 0]
+    q = np.stack([x1, xd[0, 0], xd[0, 1], ell], axis=1)
+    qd = np.stack([v1, xd[1, 0], xd[1, 1], vl], axis=1)
+    qdd = np.stack([a1, xd[2, 0], xd[2, 1], al], axis=1)
+    friction = np.array([model.gen_force(q[k], qd[k])[0] for k in range(N)])
+    F1 = m1 * a1 + (x1 - xd[0, 0]) * lam - friction
+    F2 = mw * al - ell * lam
+    # Residual of the equations of motion (5): M q̈ + Φ_qᵀλ − Q − H u, and of φ(q) = 0.
+    phiq = model.phi_q(q)[:, 0, :]
+    Q = np.array([model.gen_force(q[k], qd[k]) for k in range(N)])
+    u = np.stack([F1, F2], axis=1)
+    res = qdd @ model.mass_matrix + phiq * lam[:, None] - Q - u @ model.input_matrix(q[0]).T
+    residual = float(max(np.max(np.abs(res)), np.max(np.abs(model.phi(q)))))
+    theta = np.arctan2(xd[0, 0] - x1, -xd[0, 1])
+    return ReferenceTrajectory(
+        t=t,
+        q=q,
+        qdot=qd,
+        qddot=qdd,
+        psi=theta,
+        psidot=np.gradient(theta, t) if N > 1 else np.zeros(N),
+        psiddot=np.zeros(N),
+        force=u,
+        lam=lam,
+        residual=residual,
+        iterations=0,
+    )
