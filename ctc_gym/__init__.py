@@ -1,7 +1,8 @@
 """ctc-gym: computed-torque control of under-actuated systems in natural coordinates.
 
-Importing the package registers the Gymnasium environments ``CartPoleNatCoord-v0`` and
-``CartPoleNatCoordResidual-v0`` (``gymnasium.make("ctc_gym:CartPoleNatCoord-v0")`` imports it).
+Importing the package registers the Gymnasium environments ``CartPoleNatCoord-v0``,
+``CartPoleNatCoordResidual-v0``, ``CraneHoistNatCoord-v0`` and ``CraneHoistNatCoordResidual-v0``
+(``gymnasium.make("ctc_gym:CartPoleNatCoord-v0")`` imports it).
 """
 
 from gymnasium.envs.registration import register, registry
@@ -17,6 +18,16 @@ for _id, _entry, _vec in (
         "CartPoleNatCoordResidual-v0",
         "ctc_gym.envs.cartpole:CartPoleNatCoordResidualEnv",
         "ctc_gym.envs.vector:make_residual_vector",
+    ),
+    (
+        "CraneHoistNatCoord-v0",
+        "ctc_gym.envs.crane:CraneHoistNatCoordEnv",
+        "ctc_gym.envs.vector:make_crane_vector",
+    ),
+    (
+        "CraneHoistNatCoordResidual-v0",
+        "ctc_gym.envs.crane:CraneHoistNatCoordResidualEnv",
+        "ctc_gym.envs.vector:make_crane_residual_vector",
     ),
 ):
     if _id not in registry:

@@ -1,4 +1,5 @@
-"""Drawing the cart-pole: cart, rope, payload, the desired payload position and a force arrow.
+"""Drawing a cart with a hanging payload (cart-pole, crane): cart, rope, payload, the desired
+payload position and a force arrow.
 
 pygame is imported lazily (``pip install "ctc-gym[render]"``); without it rendering raises
 ``gymnasium.error.DependencyNotInstalled``.
@@ -14,7 +15,7 @@ SCALE = 180.0  # [pixels per metre]
 ARROW_PX = 80.0  # [pixels per newton] of the force arrow
 
 
-class CartPoleRenderer:
+class Renderer:
     """Draws frames; the view follows the cart horizontally so long moves stay in view."""
 
     def __init__(self, render_mode: str, fps: int) -> None:
@@ -38,43 +39,47 @@ class CartPoleRenderer:
         self.clock = pygame.time.Clock()
         self.font = pygame.font.Font(None, 20)
 
-    def draw(self, q: np.ndarray, x2d: float, force: float, force_scale: float, t: float, L: float):
+    def draw(self, points: dict, force: float, t: float):
+        """One frame. ``points`` from the model's ``render_points``: cart, payload and desired
+        payload (x, z) [m] and a label; ``force`` is the cart force [N]."""
         pg = self.pygame
         surf = self.surface
         surf.fill((255, 255, 255))
-        x1, x2, z2 = (float(v) for v in q[:3])
-        cx = 0.5 * (x1 + x2d)  # view centre [m]
-        rail_y = 110
+        x1, _ = points["cart"]
+        x2, z2 = points["payload"]
+        xd, zd = points["desired"]
+        cx = 0.5 * (x1 + xd)  # view centre [m]
+        rail_y = 60
 
         def px(x: float, z: float) -> tuple[int, int]:
             return int(WIDTH / 2 + (x - cx) * SCALE), int(rail_y - z * SCALE)
 
         pg.draw.line(surf, (120, 120, 120), (0, rail_y), (WIDTH, rail_y), 2)
         for k in range(-5, 6):  # metre ticks on the rail
-            tick = np.floor(cx) + k
-            x, _ = px(tick, 0.0)
+            x, _ = px(np.floor(cx) + k, 0.0)
             pg.draw.line(surf, (180, 180, 180), (x, rail_y - 4), (x, rail_y + 4), 1)
         cart = pg.Rect(0, 0, 60, 26)
         cart.center = px(x1, 0.0)
         pg.draw.rect(surf, (40, 70, 160), cart, border_radius=4)
-        # desired payload position: a dashed vertical line and a ring at rope depth
-        dx, _ = px(x2d, 0.0)
+        dx, _ = px(xd, 0.0)  # desired payload position: dashed line and a ring
         for y in range(rail_y + 10, HEIGHT - 20, 12):
             pg.draw.line(surf, (0, 160, 0), (dx, y), (dx, y + 6), 2)
-        pg.draw.circle(surf, (0, 160, 0), px(x2d, -L), 14, 2)
+        pg.draw.circle(surf, (0, 160, 0), px(xd, zd), 14, 2)
         pg.draw.line(surf, (60, 60, 60), px(x1, 0.0), px(x2, z2), 2)
         pg.draw.circle(surf, (200, 60, 40), px(x2, z2), 11)
-        # force arrow above the cart: ARROW_PX pixels per newton, at most 2.5 N long
-        ax, ay = px(x1, 0.0)
+        ax, ay = px(x1, 0.0)  # force arrow above the cart: ARROW_PX per newton, at most 2.5 N
         length = int(np.clip(force, -2.5, 2.5) * ARROW_PX)
         if length != 0:
-            tip = (ax + length, ay - 30)
-            pg.draw.line(surf, (230, 140, 0), (ax, ay - 30), tip, 4)
+            tip = (ax + length, ay - 25)
+            pg.draw.line(surf, (230, 140, 0), (ax, ay - 25), tip, 4)
             sgn = 1 if length > 0 else -1
             pg.draw.polygon(
                 surf, (230, 140, 0), [tip, (tip[0] - 10 * sgn, tip[1] - 6), (tip[0] - 10 * sgn, tip[1] + 6)]
             )
-        text = f"t = {t:5.2f} s   F = {force:+.3f} N   x2 - x2d = {1e3 * (x2 - x2d):+.1f} mm"
+        text = (
+            f"t = {t:5.2f} s   F = {force:+.3f} N   x2 - x2d = {1e3 * (x2 - xd):+.1f} mm"
+            f"{points.get('label', '')}"
+        )
         surf.blit(self.font.render(text, True, (0, 0, 0)), (10, HEIGHT - 22))
         if self.mode == "human":
             self.window.blit(surf, (0, 0))

@@ -142,8 +142,13 @@ class CartPoleNatCoordEnv(gym.Env):
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
     _residual = False
+    _system = "cartpole"
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        if kwargs.setdefault("system", self._system) != self._system:
+            raise ValueError(
+                f"system must be {self._system!r} for {type(self).__name__}; got {kwargs['system']!r}"
+            )
         self.options = parse_options(
             self._residual, self.metadata["render_modes"], render_mode=render_mode, **kwargs
         )
@@ -160,7 +165,7 @@ class CartPoleNatCoordEnv(gym.Env):
         lay = layout(opts.nominal)
         self._err_cols, self._ref_cols = info_columns(opts.nominal)
         self._force_ref_cols = lay["force_ref"]
-        self._pos_col = lay["pos"].start
+        self._pos_cols = lay["pos"]
 
     # ------------------------------------------------------------------ API
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -243,19 +248,15 @@ class CartPoleNatCoordEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
             return None
-        from ..render import CartPoleRenderer
+        from ..render import Renderer
 
         if self._renderer is None:
-            self._renderer = CartPoleRenderer(self.render_mode, self.metadata["render_fps"])
+            self._renderer = Renderer(self.render_mode, self.metadata["render_fps"])
         sim = self._sim
         row = sim.reference_row(0)
+        points = self.options.plant_model.render_points(sim.q[0], row[self._pos_cols])
         return self._renderer.draw(
-            q=sim.q[0],
-            x2d=float(row[self._pos_col]),
-            force=float(sim.applied[0, 0]),
-            force_scale=self.options.force_scale,
-            t=float(sim.kstep[0]) * self.options.h,
-            L=self.options.plant_model.param("L"),
+            points, force=float(sim.applied[0, 0]), t=float(sim.kstep[0]) * self.options.h
         )
 
     def close(self) -> None:

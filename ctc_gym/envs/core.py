@@ -135,8 +135,8 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         raise ValueError(msg) from None
 
     ctrl = {
-        "Kp": (8.0, 0.8, 0.8),
-        "Kd": (20.0, 4.0, 4.0),
+        "Kp": cls.default_gains[0],
+        "Kd": cls.default_gains[1],
         "h": 0.01,
         "tol_residual": 1e-9,
         "tol_step": 1e-9,
@@ -152,13 +152,18 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
     plant.update(_mapping("plant", kwargs.get("plant"), _PLANT_KEYS))
 
     traj_raw = kwargs.get("trajectory")
-    if isinstance(traj_raw, ArctanTrajectory):
-        trajectory = traj_raw
+    if traj_raw is None or isinstance(traj_raw, dict):
+        trajectory = cls.trajectory_from_dict(traj_raw or {})
     else:
-        trajectory = ArctanTrajectory.from_dict(traj_raw or {}, prefix="trajectory")
+        trajectory = traj_raw
     trajectory.time_grid(h)
 
     randomize = kwargs.get("randomize_trajectory")
+    if randomize not in (None, False) and not isinstance(trajectory, ArctanTrajectory):
+        raise ValueError(
+            f"randomize_trajectory is only available for single-coordinate arctan "
+            f"paths; the {system} path has {nominal.l} coordinates"
+        )
     if randomize is True:
         randomize = dict(DEFAULT_RANDOMIZATION)
     elif randomize in (None, False):
@@ -218,7 +223,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         beta=non_negative("plant.beta", plant["beta"]),
         substeps=positive_int("plant.substeps", plant["substeps"]),
         force_limit=check_force_limit(kwargs.get("force_limit"), nominal.l, "force_limit"),
-        force_scale=positive("force_scale", kwargs.get("force_scale", 10.0)),
+        force_scale=positive("force_scale", kwargs.get("force_scale", cls.default_force_scale)),
         residual_scale=positive("residual_scale", kwargs.get("residual_scale", 1.0)),
         trajectory=trajectory,
         randomize=randomize,
@@ -588,10 +593,10 @@ def reset_trajectory(options: dict[str, Any] | None, opts: EnvOptions) -> Arctan
         return None
     raw = options["trajectory"]
     duration = opts.trajectory.duration
-    if isinstance(raw, ArctanTrajectory):
-        traj = raw
+    if isinstance(raw, dict):
+        traj = opts.nominal.trajectory_from_dict(dict(raw, duration=raw.get("duration", duration)))
     else:
-        traj = ArctanTrajectory.from_dict(dict(raw, duration=raw.get("duration", duration)))
+        traj = raw
     if abs(traj.duration - duration) > 1e-12:
         raise ValueError(f"reset options: trajectory.duration must equal the env's ({duration:g} s)")
     return traj

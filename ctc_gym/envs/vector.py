@@ -24,7 +24,8 @@ from .core import (
 
 class CartPoleNatCoordVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~ctc_gym.envs.CartPoleNatCoordEnv` (``residual=False``) or
-    of the residual env (``residual=True``), as one :class:`gymnasium.vector.VectorEnv`.
+    of the residual env (``residual=True``), as one :class:`gymnasium.vector.VectorEnv`; with
+    ``system="crane_hoist"`` the same for the crane environments.
 
     Same arguments as the single env, plus ``num_envs`` and ``max_episode_steps`` (default:
     duration / h). Autoreset mode NEXT_STEP (as Gymnasium's own vector envs): the step after an
@@ -168,23 +169,19 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
-        from ..render import CartPoleRenderer
+        from ..render import Renderer
 
         if self._renderer is None:
-            self._renderer = CartPoleRenderer("rgb_array", self.metadata["render_fps"])
+            self._renderer = Renderer("rgb_array", self.metadata["render_fps"])
         sim = self._sim
-        col = layout(self.options.nominal)["pos"].start
+        cols = layout(self.options.nominal)["pos"]
         frames = []
         for i in range(self.num_envs):
             row = sim._tab[sim.pidx[i], min(int(sim.kstep[i]), self.options.steps)]
+            points = self.options.plant_model.render_points(sim.q[i], row[cols])
             frames.append(
                 self._renderer.draw(
-                    q=sim.q[i],
-                    x2d=float(row[col]),
-                    force=float(sim.applied[i, 0]),
-                    force_scale=self.options.force_scale,
-                    t=float(sim.kstep[i]) * self.options.h,
-                    L=self.options.plant_model.param("L"),
+                    points, force=float(sim.applied[i, 0]), t=float(sim.kstep[i]) * self.options.h
                 )
             )
         return np.stack(frames)
@@ -203,3 +200,13 @@ def make_vector(num_envs: int = 1, **kwargs: Any) -> CartPoleNatCoordVectorEnv:
 def make_residual_vector(num_envs: int = 1, **kwargs: Any) -> CartPoleNatCoordVectorEnv:
     """``vector_entry_point`` of CartPoleNatCoordResidual-v0."""
     return CartPoleNatCoordVectorEnv(num_envs=num_envs, residual=True, **kwargs)
+
+
+def make_crane_vector(num_envs: int = 1, **kwargs: Any) -> CartPoleNatCoordVectorEnv:
+    """``vector_entry_point`` of CraneHoistNatCoord-v0."""
+    return CartPoleNatCoordVectorEnv(num_envs=num_envs, residual=False, system="crane_hoist", **kwargs)
+
+
+def make_crane_residual_vector(num_envs: int = 1, **kwargs: Any) -> CartPoleNatCoordVectorEnv:
+    """``vector_entry_point`` of CraneHoistNatCoordResidual-v0."""
+    return CartPoleNatCoordVectorEnv(num_envs=num_envs, residual=True, system="crane_hoist", **kwargs)

@@ -95,6 +95,10 @@ class NatCoordModel:
     #: The compiled model functions.
     kernels: ClassVar[ModelKernels]
 
+    #: Default controller gains (K_P, K_D diagonals) and N per unit action of the environments.
+    default_gains: ClassVar[tuple[tuple[float, ...], tuple[float, ...]]]
+    default_force_scale: ClassVar[float] = 10.0
+
     #: Names and units of quantities derived from q for tables and figures (e.g. a rope angle).
     derived_names: ClassVar[tuple[str, ...]] = ()
     derived_units: ClassVar[tuple[str, ...]] = ()
@@ -105,6 +109,17 @@ class NatCoordModel:
     def derived(self, q: np.ndarray) -> dict[str, np.ndarray]:
         """Derived quantities of q (..., n), keyed by ``derived_names``."""
         return {}
+
+    def render_points(self, q: np.ndarray, desired: np.ndarray) -> dict[str, Any]:
+        """Cart, payload and desired payload positions (x, z) [m] and a label, for drawing."""
+        raise NotImplementedError(f"{type(self).__name__} cannot be drawn")
+
+    @staticmethod
+    def trajectory_from_dict(data: dict[str, Any]) -> Any:
+        """The desired path from its config form (default: one arctan coordinate)."""
+        from ..trajectory import ArctanTrajectory
+
+        return ArctanTrajectory.from_dict(data or {})
 
     def analytical_reference(self, trajectory: Any, t: np.ndarray, **kwargs: Any) -> Any:
         """The exact inverse-dynamics trajectory (an object with arrays ``t``, ``q``, ``qdot``,

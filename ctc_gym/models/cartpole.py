@@ -131,6 +131,7 @@ class CartPoleModel(NatCoordModel):
         "coulomb_smoothing",
     )
     kernels: ClassVar[ModelKernels] = CARTPOLE_KERNELS
+    default_gains: ClassVar[tuple] = ((8.0, 0.8, 0.8), (20.0, 4.0, 4.0))  # the paper's
 
     def __init__(
         self,
@@ -197,6 +198,15 @@ class CartPoleModel(NatCoordModel):
         from ..reference import solve_reference
 
         return solve_reference(self, trajectory, t, **kwargs)
+
+    def render_points(self, q: np.ndarray, desired: np.ndarray) -> dict:
+        """Cart, payload and desired payload positions (x, z) [m] for drawing; ``desired`` (l,)."""
+        return {
+            "cart": (float(q[0]), 0.0),
+            "payload": (float(q[1]), float(q[2])),
+            "desired": (float(desired[0]), -self.L),
+            "label": "",
+        }
 
     def paper_epsilon_reference(self, trajectory, t: np.ndarray) -> dict[str, np.ndarray]:
         """The paper's ε-regularised reference (for figures); cached per (model, trajectory, t)."""

@@ -138,6 +138,9 @@ class CraneHoistModel(NatCoordModel):
     derived_names: ClassVar[tuple[str, ...]] = ("theta",)
     derived_units: ClassVar[tuple[str, ...]] = ("rad",)
     kernels: ClassVar[ModelKernels] = CRANE_KERNELS
+    # The paper's gains per coordinate; the winch coordinate ℓ (actuated, like x1) gets the cart's.
+    default_gains: ClassVar[tuple] = ((8.0, 0.8, 0.8, 8.0), (20.0, 4.0, 4.0, 20.0))
+    default_force_scale: ClassVar[float] = 20.0  # F2 holds the payload's weight (≈ 9.8 N)
 
     def __init__(
         self,
@@ -169,16 +172,39 @@ class CraneHoistModel(NatCoordModel):
         q = np.asarray(q, dtype=np.float64)
         return {"theta": np.arctan2(q[..., 1] - q[..., 0], -q[..., 2])}
 
+    def render_points(self, q: np.ndarray, desired: np.ndarray) -> dict:
+        """Cart, payload and desired payload positions (x, z) [m] for drawing; ``desired`` (2,)."""
+        return {
+            "cart": (float(q[0]), 0.0),
+            "payload": (float(q[1]), float(q[2])),
+            "desired": (float(desired[0]), float(desired[1])),
+            "label": f"   rope {q[3]:.3f} m",
+        }
+
     @staticmethod
     def trajectory_from_dict(data: dict):
+        """A :class:`~ctc_gym.trajectory.PathTrajectory` of x2 and z2; {} gives DEFAULT_PATH."""
         from ..trajectory import PathTrajectory
 
-        return PathTrajectory.from_dict(data, ("x2", "z2"))
+        return PathTrajectory.from_dict(data or DEFAULT_PATH, ("x2", "z2"))
 
     def analytical_reference(self, trajectory, t: np.ndarray, **kwargs):
         """The flatness-based exact inverse dynamics at times ``t`` (see :func:`flat_reference`)."""
         return flat_reference(self, trajectory, t, **kwargs)
 
+
+#: The default task: lift the payload 0.5 m, traverse 1.5 m, lower it again (15 s).
+DEFAULT_PATH = {
+    "duration": 15.0,
+    "x2": {"x0": 0.0, "moves": [{"distance": 1.5, "steepness": 1.0, "center": 7.0}]},
+    "z2": {
+        "x0": -1.5,
+        "moves": [
+            {"distance": 0.5, "steepness": 1.5, "center": 3.0},
+            {"distance": -0.5, "steepness": 1.5, "center": 11.0},
+        ],
+    },
+}
 
 #: Rope lengths the reference accepts [m] (the crane's working range).
 ROPE_RANGE = (0.5, 2.0)
