@@ -1,9 +1,9 @@
 #!/usr/bin/env bash
-# Train the shipped residual agents (PPO, seed 0, 1M steps each), two at a time, resumable:
+# Train the shipped residual agents (PPO, seed 0, 2M steps each), two at a time, resumable:
 # rerunning continues every run from its latest checkpoint. Logs: runs/<run>/train.log.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-STEPS=${STEPS:-1000000}
+STEPS=${STEPS:-2000000}
 run() {
   local scen=$1
   mkdir -p "runs/ppo_${scen}_s0"
