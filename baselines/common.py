@@ -13,7 +13,6 @@ import numpy as np
 import yaml
 
 import ctc_gym  # noqa: F401 - registers the environments
-from ctc_gym.policies import ComputedTorquePolicy
 from ctc_gym.scoring import EpisodeRecorder
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -128,10 +127,6 @@ def make_policy(spec: str, env: gym.Env | None = None):
         from ctc_gym.policies import LQRTrackingPolicy
 
         pol = LQRTrackingPolicy(env or gym.make(PLAIN_ID))
-        pol.env_id = PLAIN_ID
-        return pol
-    if spec == "ctc-obs":  # the same controller through ComputedTorquePolicy on the plain env
-        pol = ComputedTorquePolicy(env or gym.make(PLAIN_ID))
         pol.env_id = PLAIN_ID
         return pol
     return AgentPolicy(spec)

@@ -85,7 +85,7 @@ def evaluate(
 
 
 def _label(spec: str) -> str:
-    return spec if spec in ("zero", "ctc", "lqr", "ctc-obs") else Path(spec).name.replace(".zip", "")
+    return spec if spec in ("zero", "ctc", "lqr") else Path(spec).name.replace(".zip", "")
 
 
 def results_table(rows: list[dict[str, Any]]) -> str:

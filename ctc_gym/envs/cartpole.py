@@ -161,7 +161,6 @@ class CartPoleNatCoordEnv(gym.Env):
         self.observation_space = observation_space(opts)
         self.obs_slices = observation_slices(opts)
         self._renderer = None
-        self._needs_reset = True
         lay = layout(opts.nominal)
         self._err_cols, self._ref_cols = info_columns(opts.nominal)
         self._force_ref_cols = lay["force_ref"]
@@ -172,7 +171,6 @@ class CartPoleNatCoordEnv(gym.Env):
         super().reset(seed=seed)
         traj = reset_trajectory(options, self.options)
         self._sim.reset_env(0, self.np_random, traj)
-        self._needs_reset = False
         if self.render_mode == "human":
             self.render()
         return self._sim.obs[0].copy(), self._info(reset=True)
