@@ -56,6 +56,48 @@ def _max(x: np.ndarray) -> float:
     return float(np.max(np.abs(x))) if x.size else float("nan")
 
 
+def general_metrics(
+    h: float,
+    errors: dict[str, np.ndarray],
+    angles: dict[str, np.ndarray],
+    force: np.ndarray,
+    force_ref: np.ndarray,
+    saturated: np.ndarray,
+    constraint_residual: np.ndarray,
+) -> dict[str, float]:
+    """Metrics of one episode for any model: ``errors`` name -> (T,) position errors [m],
+    ``angles`` name -> (T,) angle errors [rad] (wrapped here), ``force``/``force_ref`` (T,) or
+    (T, l) [N] (errors and effort use the Euclidean norm over inputs), ``h`` [s]."""
+    if not h > 0:
+        raise ValueError(f"h must be > 0; got {h}")
+    f = np.asarray(force, dtype=np.float64)
+    fr = np.asarray(force_ref, dtype=np.float64)
+    f = f.reshape(f.shape[0], -1) if f.ndim else f.reshape(1, 1)
+    fr = fr.reshape(f.shape)
+    arrays = {**errors, **angles, "saturated": saturated, "constraint_residual": constraint_residual}
+    sizes = {np.asarray(a).size for a in arrays.values()} | {f.shape[0]}
+    if len(sizes) != 1:
+        raise ValueError(f"all episode arrays must have the same length; got sizes {sorted(sizes)}")
+    out: dict[str, float] = {}
+    for name, err in errors.items():
+        err = np.asarray(err, dtype=np.float64).reshape(-1)
+        out[f"rms_{name}_error_mm"] = 1e3 * _rms(err)
+        out[f"max_{name}_error_mm"] = 1e3 * _max(err)
+    for name, err in angles.items():
+        d = np.angle(np.exp(1j * np.asarray(err, dtype=np.float64).reshape(-1)))  # (−π, π]
+        out[f"rms_{name}_error_mrad"] = 1e3 * _rms(d)
+        out[f"max_{name}_error_mrad"] = 1e3 * _max(d)
+    df = np.linalg.norm(f - fr, axis=1)
+    out["rms_force_error_N"] = _rms(df)
+    out["max_force_error_N"] = _max(df)
+    out["effort_N2s"] = float(np.sum(f * f) * h)
+    sat = np.asarray(saturated, dtype=bool).reshape(-1)
+    out["saturated_fraction"] = float(np.mean(sat)) if sat.size else 0.0
+    out["max_constraint_residual_m"] = _max(np.asarray(constraint_residual, dtype=np.float64))
+    out["steps"] = float(f.shape[0])
+    return out
+
+
 def episode_metrics(
     h: float,
     x2_error: np.ndarray,
@@ -68,36 +110,25 @@ def episode_metrics(
     saturated: np.ndarray,
     constraint_residual: np.ndarray,
 ) -> dict[str, float]:
-    """Metrics of one episode; every array is (T,) over the scored instants, SI units, ``h`` [s].
+    """The cart-pole's metrics (see the module docstring); every array (T,), SI units, ``h`` [s].
 
     ``force`` is the applied force held over the step that ended at each instant and
     ``force_ref`` the analytical force at the start of that step.
     """
-    arrays = [
-        np.asarray(a, dtype=np.float64).reshape(-1)
-        for a in (x2_error, x1, x1_ref, psi, psi_ref, force, force_ref, constraint_residual)
-    ]
-    x2e, x1, x1r, psi, psir, f, fr, cres = arrays
-    sizes = {a.size for a in arrays} | {np.asarray(saturated).size}
+    arrays = [np.asarray(a, dtype=np.float64).reshape(-1) for a in (x1, x1_ref, psi, psi_ref)]
+    sizes = {a.size for a in arrays} | {np.asarray(x2_error).size, np.asarray(force).size}
     if len(sizes) != 1:
         raise ValueError(f"all episode arrays must have the same length; got sizes {sorted(sizes)}")
-    if not h > 0:
-        raise ValueError(f"h must be > 0; got {h}")
-    dpsi = np.angle(np.exp(1j * (psi - psir)))  # wrapped to (−π, π]
-    return {
-        "rms_x2_error_mm": 1e3 * _rms(x2e),
-        "max_x2_error_mm": 1e3 * _max(x2e),
-        "rms_x1_error_mm": 1e3 * _rms(x1 - x1r),
-        "max_x1_error_mm": 1e3 * _max(x1 - x1r),
-        "rms_psi_error_mrad": 1e3 * _rms(dpsi),
-        "max_psi_error_mrad": 1e3 * _max(dpsi),
-        "rms_force_error_N": _rms(f - fr),
-        "max_force_error_N": _max(f - fr),
-        "effort_N2s": float(np.sum(f * f) * h),
-        "saturated_fraction": float(np.mean(np.asarray(saturated, dtype=bool))) if f.size else 0.0,
-        "max_constraint_residual_m": _max(cres),
-        "steps": float(f.size),
-    }
+    x1, x1_ref, psi, psi_ref = arrays
+    return general_metrics(
+        h,
+        {"x2": x2_error, "x1": x1 - np.asarray(x1_ref, dtype=np.float64)},
+        {"psi": psi - np.asarray(psi_ref, dtype=np.float64)},
+        force,
+        force_ref,
+        saturated,
+        constraint_residual,
+    )
 
 
 def summarize(per_episode: list[dict[str, float]]) -> dict[str, dict[str, float]]:
@@ -112,73 +143,71 @@ def summarize(per_episode: list[dict[str, float]]) -> dict[str, dict[str, float]
 
 
 class EpisodeRecorder:
-    """Collects what :func:`episode_metrics` needs from the env's ``info`` dicts, step by step.
-
-    ``psi`` comes from the plant state ``info["q"]`` through the model's derived quantities.
-    Also keeps time series for plots: t, x2_error, force, force_ref, force_reference.
+    """Collects, step by step from the env's ``info`` dicts, what the metrics need, for any
+    model: the controlled coordinates' errors (``<c>_error``), the uncontrolled coordinates
+    against their references (``<u>_ref``), the derived quantities (from ``info["q"]``) against
+    theirs (``<d>_ref``), the forces, saturation and constraint residual. The first controlled
+    coordinate's error is also kept as ``x2_error`` in :meth:`series` for plots.
     """
 
     def __init__(self, h: float, model: Any) -> None:
         self.h = h
         self.model = model
-        self.rows: list[tuple] = []
-
-    def add(self, info: dict[str, Any]) -> None:
-        q = info["q"]
-        psi = float(self.model.derived(q)["psi"])
-        self.rows.append(
-            (
-                info["t"],
-                info["x2_error"],
-                float(q[0]),
-                info["x1_ref"],
-                psi,
-                info["psi_ref"],
-                info["force_applied"],
-                info["force_ref"],
-                bool(info["saturated"]),
-                info["constraint_residual"],
-                info.get("force_reference", np.nan),
-            )
-        )
-
-    def series(self) -> dict[str, np.ndarray]:
-        names = (
-            "t",
-            "x2_error",
-            "x1",
-            "x1_ref",
-            "psi",
-            "psi_ref",
-            "force",
-            "force_ref",
-            "saturated",
-            "constraint_residual",
-            "force_reference",
-        )
-        data = np.array(self.rows, dtype=np.float64).reshape(-1, len(names))
-        return {k: data[:, i] for i, k in enumerate(names)}
-
-    def metrics(self) -> dict[str, float]:
-        s = self.series()
-        # The force applied over [t - h, t] is compared with the reference force at t - h.
-        fref_prev = np.concatenate([[np.nan], s["force_ref"][:-1]])
-        if fref_prev.size:
-            fref_prev[0] = self._first_force_ref
-        return episode_metrics(
-            self.h,
-            s["x2_error"],
-            s["x1"],
-            s["x1_ref"],
-            s["psi"],
-            s["psi_ref"],
-            s["force"],
-            fref_prev,
-            s["saturated"],
-            s["constraint_residual"],
-        )
+        names = model.coordinate_names
+        self._ctrl = [names[c] for c in model.controlled]
+        self._unc = [(names[j], j) for j in model.uncontrolled]
+        self._angles = list(model.derived_names)
+        self.rows: list[dict[str, Any]] = []
+        self._first_force_ref: Any = None
 
     def start(self, info: dict[str, Any]) -> None:
-        """Call with the reset info (the reference force at t = 0)."""
-        self._first_force_ref = float(info["force_ref"])
+        """Call with the reset info (it holds the reference force at t = 0)."""
+        self._first_force_ref = np.asarray(info["force_ref"], dtype=np.float64)
         self.rows.clear()
+
+    def add(self, info: dict[str, Any]) -> None:
+        q = np.asarray(info["q"])
+        derived = self.model.derived(q)
+        row = {
+            "t": info["t"],
+            "force": np.asarray(info["force_applied"], dtype=np.float64),
+            "force_ref": np.asarray(info["force_ref"], dtype=np.float64),
+            "saturated": bool(info["saturated"]),
+            "constraint_residual": info["constraint_residual"],
+            "force_reference": np.asarray(info.get("force_reference", np.nan), dtype=np.float64),
+        }
+        for c in self._ctrl:
+            row[f"err_{c}"] = info[f"{c}_error"]
+        for name, j in self._unc:
+            row[f"err_{name}"] = float(q[j]) - info[f"{name}_ref"]
+        for d in self._angles:
+            row[f"ang_{d}"] = float(derived[d]) - info[f"{d}_ref"]
+        self.rows.append(row)
+
+    def series(self) -> dict[str, np.ndarray]:
+        """Time series (T,) of t, the errors, force [N] (first input), force_ref, ... for plots."""
+        out = {k: np.array([r[k] for r in self.rows]) for k in self.rows[0]} if self.rows else {}
+        if out:
+            out["x2_error"] = out[f"err_{self._ctrl[0]}"]
+            for key in ("force", "force_ref", "force_reference"):
+                out[key] = out[key].reshape(len(self.rows), -1)[:, 0]
+        return out
+
+    def metrics(self) -> dict[str, float]:
+        T = len(self.rows)
+        force = np.array([r["force"] for r in self.rows]).reshape(T, -1)
+        fref = np.array([r["force_ref"] for r in self.rows]).reshape(T, -1)
+        # The force applied over [t − h, t] is compared with the reference force at t − h.
+        fref_prev = np.vstack([self._first_force_ref.reshape(1, -1), fref[:-1]]) if T else fref
+        errors = {c: np.array([r[f"err_{c}"] for r in self.rows]) for c in self._ctrl}
+        errors.update({u: np.array([r[f"err_{u}"] for r in self.rows]) for u, _ in self._unc})
+        angles = {d: np.array([r[f"ang_{d}"] for r in self.rows]) for d in self._angles}
+        return general_metrics(
+            self.h,
+            errors,
+            angles,
+            force,
+            fref_prev,
+            np.array([r["saturated"] for r in self.rows]),
+            np.array([r["constraint_residual"] for r in self.rows]),
+        )
