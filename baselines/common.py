@@ -148,7 +148,8 @@ def rollout(env: gym.Env, policy, seed: int) -> EpisodeRecorder:
     while True:
         action, state = policy.predict(obs, state, np.array([start]), deterministic=True)
         start = False
-        obs, _, terminated, truncated, info = env.step(np.asarray(action).reshape(-1))
+        act = np.zeros(env.action_space.shape) + np.asarray(action).reshape(-1)  # zero policies: (1,)
+        obs, _, terminated, truncated, info = env.step(act)
         rec.add(info)
         if terminated or truncated:
             return rec

@@ -132,3 +132,17 @@ def test_make_vec_crane():
     assert obs.shape == (3, 50)
     obs, r, te, tr, info = v.step(np.zeros((3, 2)))
     assert info["force_applied"].shape == (3, 2)
+
+
+def test_scoring_is_model_generic():
+    from baselines.common import ReferenceControllerPolicy, rollout
+
+    env = gym.make(IDS[1])
+    policy = ReferenceControllerPolicy()
+    rec = rollout(env, policy, seed=0)
+    m = rec.metrics()
+    assert m["max_x2_error_mm"] == pytest.approx(0.995, abs=0.02)
+    assert m["max_z2_error_mm"] == pytest.approx(0.798, abs=0.02)
+    for key in ("rms_x1_error_mm", "rms_l_error_mm", "rms_theta_error_mrad", "rms_force_error_N"):
+        assert np.isfinite(m[key])
+    assert m["max_force_error_N"] < 0.05 and m["steps"] == 1500
