@@ -127,10 +127,16 @@ def _plot_scenario(scen: str, series: dict[str, dict[str, np.ndarray]], path: Pa
         ax2.plot(s["t"], s["force"], color=f"C{i}", lw=1.0, label=f"{label}: F applied")
     first = next(iter(series.values()))
     ax2.plot(first["t"], first["force_ref"], "k--", lw=1.4, label="F1an (analytical)")
+    scaled = [s for label, s in series.items() if label != "zero"]  # "zero" drifts off by ~1 m
+    if scaled:
+        err = np.concatenate([1e3 * s["x2_error"] for s in scaled])
+        pad = 0.1 * (err.max() - err.min()) + 1e-6
+        ax1.set_ylim(err.min() - pad, err.max() + pad)
     ax1.set_ylabel("x2 − x2d [mm]")
     ax2.set_ylabel("force [N]")
     ax2.set_xlabel("t [s]")
-    ax1.set_title(f"scenario {scen}: payload error and force (first held-out episode)")
+    ax1.set_title(f"scenario {scen}: payload error and force (first held-out episode; "
+                  "the error axis is scaled to the policies other than 'zero')")
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, ncol=2)
