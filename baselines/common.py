@@ -124,7 +124,7 @@ def make_policy(spec: str, env: gym.Env | None = None):
     if spec == "ctc":
         return ReferenceControllerPolicy()
     if spec == "lqr":
-        from ctc_gym.policies import LQRTrackingPolicy
+        from .lqr import LQRTrackingPolicy
 
         pol = LQRTrackingPolicy(env or gym.make(PLAIN_ID))
         pol.env_id = PLAIN_ID

@@ -5,7 +5,7 @@
 
 With no arguments: every scenario in configs/scenarios/, the baselines ``zero`` (no force) and
 ``ctc`` (the paper's controller), ``lqr`` (LQR tracking of the analytical trajectory, see
-ctc_gym.policies.LQRTrackingPolicy) and every shipped agent in baselines/models/, on held-out seeds
+baselines/lqr.py) and every shipped agent in baselines/models/, on held-out seeds
 (S = 100000 upwards: never used in training or model selection). Writes DIR/results.json,
 DIR/results.md (scenario × policy table of the primary score, RMS x2 error in mm),
 DIR/<scenario>.png (payload error and force of each policy, first episode, with the analytical
@@ -135,8 +135,10 @@ def _plot_scenario(scen: str, series: dict[str, dict[str, np.ndarray]], path: Pa
     ax1.set_ylabel("x2 − x2d [mm]")
     ax2.set_ylabel("force [N]")
     ax2.set_xlabel("t [s]")
-    ax1.set_title(f"scenario {scen}: payload error and force (first held-out episode; "
-                  "the error axis is scaled to the policies other than 'zero')")
+    ax1.set_title(
+        f"scenario {scen}: payload error and force (first held-out episode; "
+        "the error axis is scaled to the policies other than 'zero')"
+    )
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, ncol=2)

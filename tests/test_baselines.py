@@ -151,3 +151,18 @@ def test_shipped_models_load_and_run(path, tmp_path):
     m = rec.metrics()
     assert m["steps"] == 1500 and np.isfinite(m["rms_x2_error_mm"])
     assert (MODEL_DIR / scenario / "vecnormalize.pkl").is_file()
+
+
+def test_lqr_baseline_tracks_and_refuses_other_envs():
+    import gymnasium as gym
+    import numpy as np
+
+    from baselines.common import PLAIN_ID, make_policy, rollout
+    from baselines.lqr import LQRTrackingPolicy
+
+    env = gym.make(PLAIN_ID)
+    m = rollout(env, make_policy("lqr", env), seed=0).metrics()
+    # exact nominal feed-forward + LQR: far below the computed-torque controller's 0.335 mm
+    assert m["rms_x2_error_mm"] < 0.05 and np.isfinite(m["max_force_error_N"])
+    with pytest.raises(ValueError, match="CartPoleNatCoord-v0"):
+        LQRTrackingPolicy(gym.make("ctc_gym:CartPoleNatCoordResidual-v0"))
