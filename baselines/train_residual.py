@@ -101,6 +101,8 @@ class _Trainer:
         self.args = args
         self.out = Path(args.out)
         self.hp = load_hyperparams(args.algo, args.scenario)
+        if args.env_kwargs:  # command-line overrides, recorded in config.yml and env_kwargs.yml
+            self.hp["env_kwargs"] = {**(self.hp.get("env_kwargs") or {}), **args.env_kwargs}
         self.env_kwargs = {**load_scenario(args.scenario), **(self.hp.get("env_kwargs") or {})}
 
     def make_vec_env(self, seed: int):
@@ -292,6 +294,16 @@ def plot_learning_curve(eval_csv: Path, path: Path, args: argparse.Namespace) ->
     plt.close(fig)
 
 
+def _yaml_mapping(text: str) -> dict[str, Any]:
+    try:
+        data = yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise argparse.ArgumentTypeError(f"not YAML: {exc}") from None
+    if not isinstance(data, dict):
+        raise argparse.ArgumentTypeError(f"must be a YAML mapping; got {text!r}")
+    return data
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m baselines.train_residual",
@@ -304,6 +316,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", help="run folder (default runs/<algo>_<scenario>_s<seed>)")
     parser.add_argument("--resume", action="store_true", help="continue from the latest checkpoint")
+    parser.add_argument("--env-kwargs", type=_yaml_mapping, default=None, metavar="YAML",
+                        help='extra environment arguments, e.g. "{residual_scale: 3.0}"')
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     try:
