@@ -23,3 +23,5 @@ ctc_gym:CartPoleNatCoordResidual-v0: {}
 scenarios:
   payload_heavy: {env_kwargs: {residual_scale: 0.2}}
   friction: {env_kwargs: {residual_scale: 0.5}}
+  # A residual of up to 3 N can counter the saturated controller's wind-up (1 N reached -10 %).
+  hard: {env_kwargs: {residual_scale: 3.0}}
