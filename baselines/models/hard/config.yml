@@ -2,7 +2,8 @@ batch_size: 256
 checkpoint_freq: 50000
 clip_range: 0.2
 ent_coef: 0.0
-env_kwargs: {}
+env_kwargs:
+  residual_scale: 3.0
 eval_episodes: 2
 eval_freq: 25000
 gae_lambda: 0.95

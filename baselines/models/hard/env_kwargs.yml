@@ -1,1 +1,1 @@
-{}
+residual_scale: 3.0
