@@ -25,3 +25,5 @@ scenarios:
   friction: {env_kwargs: {residual_scale: 0.5}}
   # A residual of up to 3 N can counter the saturated controller's wind-up (1 N reached -10 %).
   hard: {env_kwargs: {residual_scale: 3.0}}
+  paper: {env_kwargs: {residual_scale: 0.2}}
+  random_moves: {env_kwargs: {residual_scale: 0.2}}
