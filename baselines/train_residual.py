@@ -316,8 +316,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", help="run folder (default runs/<algo>_<scenario>_s<seed>)")
     parser.add_argument("--resume", action="store_true", help="continue from the latest checkpoint")
-    parser.add_argument("--env-kwargs", type=_yaml_mapping, default=None, metavar="YAML",
-                        help='extra environment arguments, e.g. "{residual_scale: 3.0}"')
+    parser.add_argument(
+        "--env-kwargs",
+        type=_yaml_mapping,
+        default=None,
+        metavar="YAML",
+        help='extra environment arguments, e.g. "{residual_scale: 3.0}"',
+    )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     try:

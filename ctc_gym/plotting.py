@@ -56,7 +56,9 @@ def plot_case(result, path: str | os.PathLike) -> None:
             [s for k in lam_keys for s in ((f"{k}an", f"{k}an", "k-", 2.2), (f"{k}d", f"{k}d", "C0--", 1.4))],
         )
     )
-    ulabels = ["F"] if model.l == 1 else list(model.input_names)
+    from .reproduce import input_labels
+
+    ulabels = input_labels(model)
     for lab, uname in zip(ulabels, model.input_names):
         series = []
         if lab == "F" and "Fan_eps" in c:

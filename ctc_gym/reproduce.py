@@ -35,7 +35,8 @@ class CaseResult:
     metrics: dict[str, Any]
 
 
-def _input_labels(model) -> list[str]:
+def input_labels(model) -> list[str]:
+    """Column labels of the inputs: ``F`` for a single input, else the model's input names."""
     return ["F"] if model.l == 1 else list(model.input_names)
 
 
@@ -86,7 +87,7 @@ def simulate(config: Config, epsilon_reference: bool = False) -> CaseResult:
     sim_time = time.perf_counter() - t_start
 
     names = model.coordinate_names
-    ulabels = _input_labels(model)
+    ulabels = input_labels(model)
     ref_force = np.asarray(ref.force).reshape(N, l)
     ref_lam = np.asarray(ref.lam).reshape(N, m)
     cols: dict[str, np.ndarray] = {"t": t}

@@ -17,8 +17,6 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from .envs.vector import CartPoleNatCoordVectorEnv
 
-_PER_ENV_KEYS = None
-
 
 class NativeVecEnv(VecEnv):
     """SB3 ``VecEnv`` over a :class:`CartPoleNatCoordVectorEnv` (``num_envs``, ``residual`` and

@@ -315,3 +315,19 @@ def test_short_ppo_learn_on_residual_env():
     model.learn(total_timesteps=512)
     action, _ = model.predict(env.reset(seed=0)[0], deterministic=True)
     assert action.shape == (1,)
+
+
+def test_vector_env_tables_stay_right_past_the_table_cache():
+    """More randomised episodes than the episode-table cache holds (64): each sub-env must keep
+    observing its own trajectory (table slots are reused as old tables are evicted)."""
+    kwargs = dict(SHORT, randomize_trajectory={"distance": [0.2, 0.4], "steepness": [1.0, 1.5],
+                                               "center": [0.8, 1.2]})
+    vec = CartPoleNatCoordVectorEnv(num_envs=2, residual=True, max_episode_steps=1, **kwargs)
+    singles = [CartPoleNatCoordResidualEnv(**kwargs) for _ in range(2)]
+    vobs, _ = vec.reset(seed=40)
+    sobs = [e.reset(seed=40 + i)[0] for i, e in enumerate(singles)]
+    for _ in range(70):
+        vec.step(np.zeros((2, 1)))  # ends every episode
+        vobs, *_ = vec.step(np.zeros((2, 1)))  # NEXT_STEP autoreset: new randomised episodes
+        sobs = [e.reset()[0] for e in singles]
+        assert np.array_equal(vobs, np.stack(sobs))

@@ -8,6 +8,7 @@ from collections import OrderedDict
 from dataclasses import dataclass, field
 from typing import Any
 
+import numba
 import numpy as np
 
 from .._validation import finite_float, non_negative, positive, positive_int
@@ -372,9 +373,8 @@ class SimBatch:
         self.noise = f((B, rows, 2 * n)) if self.noise_on else f((B, 1, 2 * n))
         self.kstep = f(B, dtype=np.int64)
         self.pidx = f(B, dtype=np.int64)
-        self.tables: list[np.ndarray] = []
         self._tab = f((1, rows, layout(nom)["width"].stop))
-        self.slot_of: dict[int, int] = {}
+        self.slot_of: dict[int, tuple[int, dict[str, Any]]] = {}
         self.entries: list[dict[str, Any]] = [{} for _ in range(B)]
         self.derived_tmp = f((B, self.d))
         self.obs_dim = observation_size(opts)
@@ -393,6 +393,8 @@ class SimBatch:
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
+        # ids change across pickling: re-key the table slots by the unpickled entries
+        self.slot_of = {id(e): (s, e) for s, e in self.slot_of.values()}
         nom, pm = self.opts.nominal, self.opts.plant_model
         self.pk = plant_kernels(pm.kernels)
         self.ck = controller_kernels(nom.kernels, nom.controlled, nom.n)
@@ -400,13 +402,15 @@ class SimBatch:
 
     # ------------------------------------------------------------------ tables in one array
     def _slot(self, entry: dict[str, Any]) -> int:
-        key = id(entry["table"])
+        # Keyed by id; the map holds the entry itself, so that its id cannot be reused by a new
+        # table (after the episode-table cache evicted it) while the slot still holds its rows.
+        key = id(entry)
         if key not in self.slot_of:
             in_use = {int(s) for s in self.pidx}
-            free = [s for k, s in self.slot_of.items() if s not in in_use]
+            free = [s for s, _ in self.slot_of.values() if s not in in_use]
             if free:  # reuse a slot no env points at any more
                 slot = free[0]
-                self.slot_of = {k: s for k, s in self.slot_of.items() if s != slot}
+                self.slot_of = {k: v for k, v in self.slot_of.items() if v[0] != slot}
             else:
                 slot = len(self.slot_of)
                 if slot >= self._tab.shape[0]:
@@ -414,8 +418,8 @@ class SimBatch:
                     grown[: self._tab.shape[0]] = self._tab
                     self._tab = grown
             self._tab[slot] = entry["table"]
-            self.slot_of[key] = slot
-        return self.slot_of[key]
+            self.slot_of[key] = (slot, entry)
+        return self.slot_of[key][0]
 
     def reset_env(self, b: int, rng: np.random.Generator, trajectory: ArctanTrajectory | None) -> None:
         """Start env b on a new episode; all randomness of the episode comes from ``rng``."""
@@ -560,8 +564,6 @@ class SimBatch:
     PARALLEL_MIN = 64
 
     def step_all(self, active: np.ndarray) -> None:
-        import numba
-
         threads = numba.get_num_threads()
         if self.B < self.PARALLEL_MIN or threads == 1:
             self.ek.step_range(0, self.B, active, *self._args())
