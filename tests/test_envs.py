@@ -320,8 +320,9 @@ def test_short_ppo_learn_on_residual_env():
 def test_vector_env_tables_stay_right_past_the_table_cache():
     """More randomised episodes than the episode-table cache holds (64): each sub-env must keep
     observing its own trajectory (table slots are reused as old tables are evicted)."""
-    kwargs = dict(SHORT, randomize_trajectory={"distance": [0.2, 0.4], "steepness": [1.0, 1.5],
-                                               "center": [0.8, 1.2]})
+    kwargs = dict(
+        SHORT, randomize_trajectory={"distance": [0.2, 0.4], "steepness": [1.0, 1.5], "center": [0.8, 1.2]}
+    )
     vec = CartPoleNatCoordVectorEnv(num_envs=2, residual=True, max_episode_steps=1, **kwargs)
     singles = [CartPoleNatCoordResidualEnv(**kwargs) for _ in range(2)]
     vobs, _ = vec.reset(seed=40)
