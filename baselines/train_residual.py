@@ -1,15 +1,16 @@
 """Train a residual agent (Stable-Baselines3) on top of the paper's controller.
 
     python -m baselines.train_residual --algo {ppo,sac,td3} --scenario NAME --timesteps N
-                                       --seed S --out DIR [--resume]
+                                       --seed S --out DIR [--resume] [--hp YAML] [--env-kwargs YAML]
 
 Hyper-parameters: configs/train/<algo>.yaml (``default`` block, then the env id's, then the
-scenario's). The run folder DIR holds config.yml, args.yml, command.txt, env_kwargs.yml,
-algo.txt, progress.csv (SB3's log), eval.csv and learning_curve.png (the primary score on
-validation seeds during training), checkpoints/ and, best by validation score, best_model.zip
-with its vecnormalize.pkl. ``--resume`` continues from the latest checkpoint to the same total
-number of timesteps. Seeds: training sub-env i of seed S uses 1000·S + i; validation episodes use
-90000 + j; the held-out test seeds of ``baselines.evaluate`` (100000 +) are never touched.
+scenario's, then ``--hp``; ``--env-kwargs`` last). The run folder DIR holds config.yml, args.yml,
+command.txt, env_kwargs.yml, algo.txt, progress.csv (SB3's log), eval.csv and learning_curve.png
+(the primary score on validation seeds during training), checkpoints/ and, best by validation
+score, best_model.zip with its vecnormalize.pkl. ``--resume`` continues from the latest
+checkpoint to the same total number of timesteps. Seeds: training sub-env i of seed S uses
+1000·S + i; validation episodes use 90000 + j; the held-out test seeds of
+``baselines.evaluate`` (100000 +) are never touched.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import re
 import shlex
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -37,6 +39,17 @@ from .common import RESIDUAL_ID, ROOT, UsageError, load_scenario, rollout
 
 ALGOS = ("ppo", "sac", "td3")
 VALIDATION_SEED = 90_000
+#: Keys of configs/train/*.yaml read by this script itself (the others go to the SB3 class).
+_RUN_KEYS = {
+    "n_envs",
+    "policy",
+    "normalize",
+    "eval_freq",
+    "eval_episodes",
+    "checkpoint_freq",
+    "env_kwargs",
+    "action_noise_std",
+}
 _SB3_KEYS = {
     "ppo": {
         "n_steps",
@@ -77,17 +90,22 @@ _SB3_KEYS = {
 }
 
 
+def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    out = copy.deepcopy(base)
+    for key, val in extra.items():
+        out[key] = {**out[key], **val} if isinstance(val, dict) and isinstance(out.get(key), dict) else val
+    return out
+
+
 def load_hyperparams(algo: str, scenario: str) -> dict[str, Any]:
+    """configs/train/<algo>.yaml: the ``default`` block, then the env id's, then the scenario's
+    (mappings such as ``env_kwargs`` are merged key by key)."""
     path = ROOT / "configs" / "train" / f"{algo}.yaml"
     with open(path, encoding="utf-8") as fh:
         data = yaml.safe_load(fh) or {}
     hp = copy.deepcopy(data.get("default", {}))
     for block in (data.get(RESIDUAL_ID) or {}, (data.get("scenarios") or {}).get(scenario) or {}):
-        for key, val in block.items():
-            if isinstance(val, dict) and isinstance(hp.get(key), dict):
-                hp[key] = {**hp[key], **val}
-            else:
-                hp[key] = val
+        hp = _merge(hp, block)
     return hp
 
 
@@ -96,11 +114,30 @@ def _save_atomic(obj, path: Path, method: str = "save") -> None:
         getattr(obj, method)(tmp)
 
 
+Reporter = Callable[[dict[str, Any]], None]
+
+
 class _Trainer:
-    def __init__(self, args: argparse.Namespace) -> None:
+    """One training run. ``reporter`` (used by ``baselines.sweep``) is called after every
+    validation and every checkpoint with ``timesteps``, ``validation_score`` (the latest, or
+    None), ``best_validation_score`` and ``checkpoint`` (the step count of a checkpoint saved
+    just now in ``out/checkpoints``, or None)."""
+
+    def __init__(self, args: argparse.Namespace, reporter: Reporter | None = None) -> None:
         self.args = args
         self.out = Path(args.out)
+        self.reporter = reporter
         self.hp = load_hyperparams(args.algo, args.scenario)
+        if getattr(args, "hp", None):
+            unknown = sorted(set(args.hp) - _SB3_KEYS[args.algo] - _RUN_KEYS)
+            if unknown:
+                raise UsageError(
+                    f"--hp: unknown key(s) {', '.join(unknown)} for {args.algo}; allowed: "
+                    + ", ".join(sorted(_SB3_KEYS[args.algo] | _RUN_KEYS))
+                )
+            self.hp = _merge(self.hp, args.hp)
+        self.resumed_from = 0
+        self.timesteps = 0
         if args.env_kwargs:  # command-line overrides, recorded in config.yml and env_kwargs.yml
             self.hp["env_kwargs"] = {**(self.hp.get("env_kwargs") or {}), **args.env_kwargs}
         self.env_kwargs = {**load_scenario(args.scenario), **(self.hp.get("env_kwargs") or {})}
@@ -158,10 +195,7 @@ class _Trainer:
         ckpt_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "config.yml", yaml.safe_dump(hp, sort_keys=True))
         atomic_write_text(out / "args.yml", yaml.safe_dump(vars(args), sort_keys=True))
-        atomic_write_text(
-            out / "command.txt",
-            "python -m baselines.train_residual " + " ".join(shlex.quote(a) for a in sys.argv[1:]) + "\n",
-        )
+        atomic_write_text(out / "command.txt", command_line(args) + "\n")
         atomic_write_text(out / "env_kwargs.yml", yaml.safe_dump(hp.get("env_kwargs") or {}, sort_keys=True))
         atomic_write_text(out / "algo.txt", args.algo + "\n")
         venv = self.make_vec_env(args.seed)
@@ -180,6 +214,7 @@ class _Trainer:
             if buf.is_file() and hasattr(model, "load_replay_buffer"):
                 model.load_replay_buffer(str(buf))
             print(f"resuming from {model_path.name} at {model.num_timesteps} timesteps")
+            self.resumed_from = int(model.num_timesteps)
         else:
             vecnorm = VecNormalize(venv, gamma=float(hp.get("gamma", 0.99)), **norm)
             model = self.build(vecnorm)
@@ -198,6 +233,7 @@ class _Trainer:
 
             def _on_step(self) -> bool:
                 n = self.model.num_timesteps
+                score = saved = None
                 if n >= self.next_eval:
                     self.next_eval += eval_freq
                     score = trainer.validate(self.model, vecnorm)
@@ -210,6 +246,16 @@ class _Trainer:
                 if n >= self.next_ckpt:
                     self.next_ckpt += ckpt_freq
                     save_checkpoint(self.model, vecnorm, ckpt_dir, n)
+                    saved = n
+                if trainer.reporter is not None and (score is not None or saved is not None):
+                    trainer.reporter(
+                        {
+                            "timesteps": n,
+                            "validation_score": score,
+                            "best_validation_score": self.best,
+                            "checkpoint": saved,
+                        }
+                    )
                 return True
 
         remaining = int(args.timesteps) - int(model.num_timesteps)
@@ -226,12 +272,24 @@ class _Trainer:
             _save_atomic(model, out / "best_model.zip")
             _save_atomic(vecnorm, out / "vecnormalize.pkl")
         wall = time.perf_counter() - t0
+        self.timesteps = int(model.num_timesteps)
         print(
             f"trained {args.algo} on {args.scenario}: {model.num_timesteps} timesteps "
             f"({max(remaining, 0)} this run, {max(remaining, 0) / max(wall, 1e-9):.0f} steps/s "
             f"wall clock); best validation {PRIMARY} = {read_best(eval_csv):.4g}"
         )
         return 0
+
+
+def command_line(args: argparse.Namespace) -> str:
+    """The command that makes (or continues) this run, from its arguments (also for sweep trials,
+    which call :class:`_Trainer` directly)."""
+    parts = ["python -m baselines.train_residual", f"--algo {args.algo}", f"--scenario {args.scenario}"]
+    parts += [f"--timesteps {args.timesteps}", f"--seed {args.seed}", f"--out {shlex.quote(str(args.out))}"]
+    for flag, val in (("--hp", getattr(args, "hp", None)), ("--env-kwargs", args.env_kwargs)):
+        if val:
+            parts.append(f"{flag} {shlex.quote(yaml.safe_dump(val, default_flow_style=True).strip())}")
+    return " ".join(parts) + (" --resume" if args.resume else "")
 
 
 def save_checkpoint(model, vecnorm, ckpt_dir: Path, steps: int) -> None:
@@ -322,6 +380,13 @@ def main(argv: list[str] | None = None) -> int:
         default=None,
         metavar="YAML",
         help='extra environment arguments, e.g. "{residual_scale: 3.0}"',
+    )
+    parser.add_argument(
+        "--hp",
+        type=_yaml_mapping,
+        default=None,
+        metavar="YAML",
+        help='hyper-parameter overrides, e.g. "{learning_rate: 1.0e-4, n_envs: 4}"',
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)

@@ -1,0 +1,295 @@
+"""Multi-seed statistics of a sweep, the way RL results should be reported (Agarwal et al.,
+2021, "Deep RL at the edge of the statistical precipice"), computed with ``rliable``.
+
+Per scenario × algorithm × hyper-parameter variant: the interquartile mean (IQM, the 25 %
+trimmed mean) of the primary score across training seeds with a 95 % stratified-bootstrap
+confidence interval, plus performance profiles (the fraction of runs whose score is at most τ:
+our scores are errors, lower is better). Across scenarios: the same statistics on the score
+normalised by the paper's controller on the same held-out episodes (agent / ctc, < 1 = better
+than the controller), stratified by scenario.
+
+Needs the ``sweep`` extra (``pip install -e ".[sweep]"``); nothing in ``ctc_gym`` imports this.
+"""
+
+from __future__ import annotations
+
+import warnings
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ctc_gym._io import atomic_path
+from ctc_gym.scoring import PRIMARY
+
+#: Bootstrap replications of the IQM's confidence interval and of the performance profiles.
+IQM_REPS = 20_000
+PROFILE_REPS = 2_000
+
+
+def iqm_with_ci(
+    scores: dict[str, np.ndarray], reps: int = IQM_REPS, seed: int = 0, confidence: float = 0.95
+) -> dict[str, tuple[float, float, float]]:
+    """IQM and its stratified-bootstrap CI for each key.
+
+    Args:
+        scores: key → array (num_runs, num_tasks) of scores (runs are resampled within each task).
+        reps: bootstrap replications.
+        seed: seed of the bootstrap's random state (the result is reproducible).
+        confidence: coverage of the interval.
+
+    Returns:
+        key → (iqm, ci_low, ci_high).
+    """
+    from rliable import library as rly
+    from rliable import metrics
+
+    _check_scores(scores)
+    with warnings.catch_warnings():  # arch deprecates RandomState, which rliable passes on
+        warnings.simplefilter("ignore", FutureWarning)
+        point, ci = rly.get_interval_estimates(
+            {k: np.asarray(v, dtype=np.float64) for k, v in scores.items()},
+            lambda x: np.array([metrics.aggregate_iqm(x)]),
+            reps=reps,
+            confidence_interval_size=confidence,
+            random_state=np.random.RandomState(seed),
+        )
+    return {k: (float(point[k][0]), float(ci[k][0, 0]), float(ci[k][1, 0])) for k in scores}
+
+
+def at_most_profile(scores: np.ndarray, taus: np.ndarray) -> np.ndarray:
+    """Fraction of all runs × tasks with score ≤ τ, for each τ (lower-is-better profile)."""
+    scores = np.asarray(scores, dtype=np.float64).reshape(-1)
+    return np.array([np.mean(scores <= t) for t in taus])
+
+
+def profiles(
+    scores: dict[str, np.ndarray], taus: np.ndarray, reps: int = PROFILE_REPS, seed: int = 0
+) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray]]:
+    """rliable performance profiles (score ≤ τ) with stratified-bootstrap 95 % bands."""
+    from rliable import library as rly
+
+    _check_scores(scores)
+    np.random.seed(seed)  # create_performance_profile takes no random state; it uses the global one
+    return rly.create_performance_profile(
+        {k: np.asarray(v, dtype=np.float64) for k, v in scores.items()},
+        taus,
+        custom_profile_func=at_most_profile,
+        reps=reps,
+    )
+
+
+def _check_scores(scores: dict[str, np.ndarray]) -> None:
+    if not scores:
+        raise ValueError("scores: nothing to aggregate")
+    for key, val in scores.items():
+        arr = np.asarray(val)
+        if arr.ndim != 2 or arr.shape[0] < 1 or arr.shape[1] < 1:
+            raise ValueError(f"scores[{key!r}]: need a (num_runs, num_tasks) array; got shape {arr.shape}")
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"scores[{key!r}]: all scores must be finite")
+
+
+def group_label(row: dict[str, Any]) -> str:
+    return row["algo"] + (f" [{row['variant']}]" if row.get("variant") else "")
+
+
+def summarize_trials(
+    trials: Sequence[dict[str, Any]], reference: dict[str, float], reps: int = IQM_REPS, seed: int = 0
+) -> dict[str, Any]:
+    """The sweep's summary from its finished trials.
+
+    Args:
+        trials: records with ``scenario``, ``algo``, ``variant`` (hyper-parameter label, "" if
+            none), ``seed``, ``metrics`` (held-out metric means, the names of
+            ``baselines.evaluate``) and ``best_validation_score``.
+        reference: scenario → the paper controller's primary score on the same held-out episodes.
+
+    Returns:
+        ``{"metric", "rows": [...], "normalized": [...]}``; each row one scenario × algorithm ×
+        variant with its seeds, scores, IQM, CI, median, mean, the controller's score and the
+        seed that validation selects (``selected_seed``: lowest ``best_validation_score``; the
+        held-out score never chooses).
+    """
+    groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
+    for t in trials:
+        groups.setdefault((t["scenario"], t["algo"], t.get("variant", "")), []).append(t)
+    rows = []
+    for (scen, algo, variant), ts in groups.items():
+        ts = sorted(ts, key=lambda t: t["seed"])
+        sc = np.array([t["metrics"][PRIMARY] for t in ts])
+        est = iqm_with_ci({"x": sc[:, None]}, reps=reps, seed=seed)["x"]
+        pick = min(ts, key=lambda t: t["best_validation_score"])
+        ref = reference.get(scen)
+        rows.append(
+            {
+                "scenario": scen,
+                "algo": algo,
+                "variant": variant,
+                "seeds": [t["seed"] for t in ts],
+                "scores": sc.tolist(),
+                "iqm": est[0],
+                "ci_low": est[1],
+                "ci_high": est[2],
+                "median": float(np.median(sc)),
+                "mean": float(np.mean(sc)),
+                "min": float(np.min(sc)),
+                "max": float(np.max(sc)),
+                "ctc": ref,
+                "selected_seed": pick["seed"],
+                "selected_score": pick["metrics"][PRIMARY],
+                "selected_trial": pick.get("name"),
+            }
+        )
+    rows.sort(key=lambda r: (r["scenario"], r["algo"], r["variant"]))
+    return {"metric": PRIMARY, "rows": rows, "normalized": _normalized(rows, reference, reps, seed)}
+
+
+def _normalized(
+    rows: list[dict[str, Any]], reference: dict[str, float], reps: int, seed: int
+) -> list[dict[str, Any]]:
+    """Across scenarios, per algorithm × variant: IQM of agent / ctc with runs resampled within
+    scenarios. Only scenarios with the group's full seed count enter (rliable needs a matrix)."""
+    out = []
+    labels = dict.fromkeys((r["algo"], r["variant"]) for r in rows)
+    for algo, variant in labels:
+        mine = [r for r in rows if (r["algo"], r["variant"]) == (algo, variant) and r["ctc"]]
+        if not mine:
+            continue
+        n = max(len(r["scores"]) for r in mine)
+        full = [r for r in mine if len(r["scores"]) == n]
+        mat = np.array([np.array(r["scores"]) / r["ctc"] for r in full]).T  # (runs, tasks)
+        est = iqm_with_ci({"x": mat}, reps=reps, seed=seed)["x"]
+        out.append(
+            {
+                "algo": algo,
+                "variant": variant,
+                "scenarios": [r["scenario"] for r in full],
+                "runs_per_scenario": n,
+                "iqm": est[0],
+                "ci_low": est[1],
+                "ci_high": est[2],
+                "fraction_better_than_ctc": float(np.mean(mat < 1.0)),
+            }
+        )
+    return out
+
+
+def summary_markdown(summary: dict[str, Any], title: str) -> str:
+    """The summary as Markdown tables (one row per scenario × algorithm × variant)."""
+    lines = [
+        f"# {title}",
+        "",
+        f"Held-out {summary['metric']} (RMS payload error x2 − x2ᵈ, mm; lower is better): interquartile "
+        "mean across training seeds with its 95 % stratified-bootstrap confidence interval "
+        "(rliable). `ctc` is the paper's controller on the same held-out episodes; the selected "
+        "seed is the one with the best *validation* score.",
+        "",
+        "| scenario | algorithm | seeds | IQM | 95 % CI | median | min – max | ctc "
+        "| selected seed (its score) |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for r in summary["rows"]:
+        ctc = f"{r['ctc']:.3g}" if r["ctc"] else "—"
+        lines.append(
+            f"| {r['scenario']} | {group_label(r)} | {len(r['seeds'])} | {r['iqm']:.3g} | "
+            f"[{r['ci_low']:.3g}, {r['ci_high']:.3g}] | {r['median']:.3g} | "
+            f"{r['min']:.3g} – {r['max']:.3g} | {ctc} | {r['selected_seed']} ({r['selected_score']:.3g}) |"
+        )
+    if summary["normalized"]:
+        lines += [
+            "",
+            "Across scenarios: score / ctc score (< 1 = better than the paper's controller), IQM over "
+            "all runs × scenarios, runs resampled within each scenario.",
+            "",
+            "| algorithm | scenarios | runs each | IQM | 95 % CI | runs better than ctc |",
+            "|---|---|---|---|---|---|",
+        ]
+        for r in summary["normalized"]:
+            lines.append(
+                f"| {group_label(r)} | {', '.join(r['scenarios'])} | {r['runs_per_scenario']} | "
+                f"{r['iqm']:.3g} | [{r['ci_low']:.3g}, {r['ci_high']:.3g}] | "
+                f"{100 * r['fraction_better_than_ctc']:.0f} % |"
+            )
+    return "\n".join(lines) + "\n"
+
+
+def plot_profiles(summary: dict[str, Any], out: Path, seed: int = 0) -> list[Path]:
+    """performance_profiles.png (one panel per scenario, τ in mm, the controller's score as a
+    dashed line) and, when there are scenarios to pool, performance_profile_normalized.png."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from rliable import plot_utils
+
+    rows = summary["rows"]
+    scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
+    written = []
+    ncol = min(3, len(scenarios))
+    nrow = -(-len(scenarios) // ncol)
+    fig, axes = plt.subplots(nrow, ncol, figsize=(5 * ncol, 3.6 * nrow), squeeze=False)
+    for ax, scen in zip(axes.flat, scenarios):
+        mine = [r for r in rows if r["scenario"] == scen]
+        allv = np.concatenate([r["scores"] for r in mine] + ([[mine[0]["ctc"]]] if mine[0]["ctc"] else []))
+        taus = np.geomspace(0.7 * allv.min(), 1.4 * allv.max(), 60)
+        prof, cis = profiles({group_label(r): np.array(r["scores"])[:, None] for r in mine}, taus, seed=seed)
+        plot_utils.plot_performance_profiles(
+            prof,
+            taus,
+            performance_profile_cis=cis,
+            ax=ax,
+            xlabel=r"RMS x2 error $\tau$ [mm]",
+            ylabel=r"runs with error $\leq \tau$",
+        )
+        if mine[0]["ctc"]:
+            ax.axvline(mine[0]["ctc"], color="k", ls="--", lw=1, label="ctc")
+        ax.set_xscale("log")
+        ax.set_title(f"{scen} ({len(mine[0]['scores'])} seeds)", fontsize=10)
+        ax.legend(fontsize=8, loc="lower right")
+    for ax in list(axes.flat)[len(scenarios) :]:
+        ax.set_visible(False)
+    fig.tight_layout()
+    path = out / "performance_profiles.png"
+    _save(fig, path)
+    written.append(path)
+    norm = summary["normalized"]
+    if norm:
+        fig, ax = plt.subplots(figsize=(7, 4))
+        mats = {}
+        for g in norm:
+            sel = [
+                r
+                for r in rows
+                if (r["algo"], r["variant"]) == (g["algo"], g["variant"]) and r["scenario"] in g["scenarios"]
+            ]
+            mats[group_label(g)] = np.array([np.array(r["scores"]) / r["ctc"] for r in sel]).T
+        allv = np.concatenate([m.reshape(-1) for m in mats.values()] + [np.array([1.0])])
+        taus = np.geomspace(0.7 * allv.min(), 1.4 * allv.max(), 80)
+        prof, cis = profiles(mats, taus, seed=seed)
+        plot_utils.plot_performance_profiles(
+            prof,
+            taus,
+            performance_profile_cis=cis,
+            ax=ax,
+            xlabel=r"error / ctc error $\tau$",
+            ylabel=r"runs with ratio $\leq \tau$",
+        )
+        ax.axvline(1.0, color="k", ls="--", lw=1, label="= ctc")
+        ax.set_xscale("log")
+        ax.set_title("all scenarios, normalised by the paper's controller", fontsize=10)
+        ax.legend(fontsize=8, loc="lower right")
+        fig.tight_layout()
+        path = out / "performance_profile_normalized.png"
+        _save(fig, path)
+        written.append(path)
+    return written
+
+
+def _save(fig, path: Path) -> None:
+    import matplotlib.pyplot as plt
+
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=100, format="png")
+    plt.close(fig)

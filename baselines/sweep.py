@@ -1,0 +1,585 @@
+"""Multi-seed sweeps of residual agents on Ray Tune.
+
+    python -m baselines.sweep --config configs/sweeps/<name>.yaml --out DIR
+                              [--address ADDRESS] [--resume] [--max-concurrent N]
+
+The YAML names the grid (algorithms × scenarios × seeds × hyper-parameter values or search
+spaces), the timesteps per trial, the held-out evaluation and the resources per trial; see
+configs/sweeps/shipped.yaml for every field. Each trial is exactly a ``baselines.train_residual``
+run (the same ``_Trainer``, with the sweep's ``--hp``/``--env-kwargs``) followed by a held-out
+``baselines.evaluate`` of its best model; it reports the validation score to Tune as it trains.
+
+Without ``--address`` a local Ray is started on this machine's cores; with it, the sweep joins
+that cluster and ships the project to the workers in Ray's runtime environment (``working_dir``).
+Trials checkpoint into Tune (the SB3 model, the normalisation statistics, the step count and the
+run's records) every ``checkpoint_freq`` steps; a trial that fails is retried from its last
+checkpoint (``max_failures``); an interrupted sweep (Ctrl-C, a lost driver) continues with
+``--resume`` and keeps every finished trial.
+
+Writes DIR/tune/ (Tune's experiment), DIR/trials/<trial>/ (each finished trial's best model and
+records, shippable with ``python -m baselines.ship``), DIR/trials.json, DIR/reference.json (the
+paper's controller on the same held-out episodes), DIR/summary.json, DIR/summary.md and the
+performance-profile PNGs, all atomically. Needs the ``sweep`` extra: ``pip install -e ".[sweep]"``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import shutil
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ctc_gym._io import atomic_write_text
+from ctc_gym.scoring import PRIMARY
+
+from .common import HELD_OUT_SEED, ROOT, UsageError, load_scenario
+from .train_residual import _RUN_KEYS, _SB3_KEYS, ALGOS, VALIDATION_SEED
+
+_TOP_KEYS = {
+    "name",
+    "description",
+    "algos",
+    "scenarios",
+    "seeds",
+    "timesteps",
+    "hyperparams",
+    "env_kwargs",
+    "num_samples",
+    "evaluation",
+    "resources",
+    "max_concurrent_trials",
+    "max_failures",
+    "checkpoints_to_keep",
+    "bootstrap",
+    "inject_failure",
+}
+_SPACES = ("grid", "choice", "uniform", "loguniform", "randint")
+#: Ray's runtime environment ships the project without what trials do not need.
+_EXCLUDES = [".git/", "runs/", "results/", "docs/", "baselines/models/", "**/__pycache__/", "*.png"]
+
+
+# --------------------------------------------------------------------------------------------
+# the sweep's YAML
+
+
+def _err(field: str, msg: str) -> UsageError:
+    return UsageError(f"sweep config: {field}: {msg}")
+
+
+def load_sweep(path: str | os.PathLike) -> dict[str, Any]:
+    """Read and validate a sweep YAML; returns it with defaults filled in."""
+    path = Path(path)
+    if not path.is_file():
+        raise UsageError(f"sweep config not found: {path}")
+    with open(path, encoding="utf-8") as fh:
+        try:
+            raw = yaml.safe_load(fh) or {}
+        except yaml.YAMLError as exc:
+            raise UsageError(f"sweep config {path}: not YAML: {exc}") from None
+    if not isinstance(raw, dict):
+        raise UsageError(f"sweep config {path}: must be a mapping")
+    unknown = sorted(set(raw) - _TOP_KEYS)
+    if unknown:
+        raise _err(", ".join(unknown), f"unknown key(s); allowed: {', '.join(sorted(_TOP_KEYS))}")
+    spec: dict[str, Any] = {
+        "name": str(raw.get("name", path.stem)),
+        "description": raw.get("description", ""),
+    }
+
+    algos = raw.get("algos", ["ppo"])
+    if not isinstance(algos, list) or not algos or any(a not in ALGOS for a in algos):
+        raise _err("algos", f"a non-empty list of {', '.join(ALGOS)}; got {algos!r}")
+    spec["algos"] = list(dict.fromkeys(algos))
+
+    scen = raw.get("scenarios")
+    if not isinstance(scen, list) or not scen:
+        raise _err("scenarios", "a non-empty list of scenario names (configs/scenarios/)")
+    for s in scen:
+        try:
+            load_scenario(str(s))
+        except UsageError as exc:
+            raise _err("scenarios", str(exc)) from None
+    spec["scenarios"] = [str(s) for s in dict.fromkeys(scen)]
+
+    seeds = raw.get("seeds", [0])
+    if isinstance(seeds, int) and not isinstance(seeds, bool):
+        seeds = list(range(seeds))
+    top = VALIDATION_SEED // 1000 - 1
+    if (
+        not isinstance(seeds, list)
+        or not seeds
+        or any(not isinstance(k, int) or isinstance(k, bool) or not 0 <= k <= top for k in seeds)
+    ):
+        raise _err("seeds", f"a count or a list of training seeds in [0, {top}]; got {seeds!r}")
+    if len(set(seeds)) != len(seeds):
+        raise _err("seeds", f"repeated seeds in {seeds!r}")
+    spec["seeds"] = list(seeds)
+
+    steps = raw.get("timesteps", 300_000)
+    if not isinstance(steps, dict):
+        steps = {"default": steps}
+    for key, val in steps.items():
+        if key != "default" and key not in spec["scenarios"]:
+            raise _err(f"timesteps.{key}", f"not a scenario of this sweep ({', '.join(spec['scenarios'])})")
+        if not isinstance(val, int) or isinstance(val, bool) or val <= 0:
+            raise _err(f"timesteps.{key}", f"a positive integer; got {val!r}")
+    missing = [s for s in spec["scenarios"] if s not in steps and "default" not in steps]
+    if missing:
+        raise _err("timesteps", f"no value for {', '.join(missing)} and no 'default'")
+    spec["timesteps"] = {s: int(steps.get(s, steps.get("default"))) for s in spec["scenarios"]}
+
+    hp = raw.get("hyperparams") or {}
+    if not isinstance(hp, dict):
+        raise _err("hyperparams", "a mapping of hyper-parameter names to values or search spaces")
+    allowed = set.intersection(*(_SB3_KEYS[a] | _RUN_KEYS for a in spec["algos"])) - {"env_kwargs"}
+    for key, val in hp.items():
+        if key not in allowed:
+            raise _err(
+                f"hyperparams.{key}",
+                f"unknown for {', '.join(spec['algos'])}; allowed: {', '.join(sorted(allowed))}",
+            )
+        _check_space(f"hyperparams.{key}", val)
+    spec["hyperparams"] = hp
+    env_kwargs = raw.get("env_kwargs") or {}
+    if not isinstance(env_kwargs, dict):
+        raise _err("env_kwargs", "a mapping of environment arguments to values or search spaces")
+    for key, val in env_kwargs.items():
+        _check_space(f"env_kwargs.{key}", val)
+    spec["env_kwargs"] = env_kwargs
+
+    spec["num_samples"] = _int(raw, "num_samples", 1, 1)
+    ev = raw.get("evaluation") or {}
+    if not isinstance(ev, dict) or set(ev) - {"seed", "episodes"}:
+        raise _err("evaluation", f"a mapping with 'seed' and 'episodes'; got {ev!r}")
+    spec["evaluation"] = {"seed": _int(ev, "seed", HELD_OUT_SEED, HELD_OUT_SEED, "evaluation.seed")}
+    spec["evaluation"]["episodes"] = _int(ev, "episodes", 3, 1, "evaluation.episodes")
+    res = raw.get("resources") or {"cpu": 1}
+    if not isinstance(res, dict) or set(res) - {"cpu", "gpu"}:
+        raise _err("resources", f"a mapping with 'cpu' (and 'gpu'); got {res!r}")
+    for key, val in res.items():
+        if not isinstance(val, (int, float)) or isinstance(val, bool) or val < 0:
+            raise _err(f"resources.{key}", f"a number >= 0; got {val!r}")
+    spec["resources"] = {"cpu": float(res.get("cpu", 1)), "gpu": float(res.get("gpu", 0))}
+    spec["max_concurrent_trials"] = _int(raw, "max_concurrent_trials", 0, 0)  # 0: as many as fit
+    spec["max_failures"] = _int(raw, "max_failures", 2, 0)
+    spec["checkpoints_to_keep"] = _int(raw, "checkpoints_to_keep", 2, 1)
+    boot = raw.get("bootstrap") or {}
+    if not isinstance(boot, dict) or set(boot) - {"reps", "seed"}:
+        raise _err("bootstrap", f"a mapping with 'reps' and 'seed'; got {boot!r}")
+    spec["bootstrap"] = {"reps": _int(boot, "reps", 20_000, 100, "bootstrap.reps")}
+    spec["bootstrap"]["seed"] = _int(boot, "seed", 0, 0, "bootstrap.seed")
+    inject = raw.get("inject_failure", False)
+    if not isinstance(inject, bool):
+        raise _err("inject_failure", f"true or false (tests only); got {inject!r}")
+    spec["inject_failure"] = inject
+    return spec
+
+
+def _int(d: dict, key: str, default: int, lo: int, field: str | None = None) -> int:
+    val = d.get(key, default)
+    if not isinstance(val, int) or isinstance(val, bool) or val < lo:
+        raise _err(field or key, f"an integer >= {lo}; got {val!r}")
+    return val
+
+
+def _check_space(field: str, val: Any) -> None:
+    if isinstance(val, dict) and len(val) == 1 and next(iter(val)) in _SPACES:
+        kind, arg = next(iter(val.items()))
+        if kind in ("grid", "choice"):
+            if not isinstance(arg, list) or not arg:
+                raise _err(field, f"{kind}: a non-empty list; got {arg!r}")
+        elif not (isinstance(arg, list) and len(arg) == 2 and all(isinstance(x, (int, float)) for x in arg)):
+            raise _err(field, f"{kind}: [low, high]; got {arg!r}")
+        elif not arg[0] < arg[1] or (kind == "loguniform" and arg[0] <= 0):
+            raise _err(
+                field, f"{kind}: need 0 < low < high for loguniform, low < high otherwise; got {arg!r}"
+            )
+
+
+def _to_tune(val: Any) -> Any:
+    from ray import tune
+
+    if isinstance(val, dict) and len(val) == 1 and next(iter(val)) in _SPACES:
+        kind, arg = next(iter(val.items()))
+        return {
+            "grid": tune.grid_search,
+            "choice": tune.choice,
+            "uniform": lambda a: tune.uniform(*a),
+            "loguniform": lambda a: tune.loguniform(*a),
+            "randint": lambda a: tune.randint(*a),
+        }[kind](arg)
+    return val
+
+
+def param_space(spec: dict[str, Any]) -> dict[str, Any]:
+    """Tune's param_space: one grid axis over the (algo, scenario, seed) cells — in the YAML's
+    order, scenario by scenario, so a scenario's seeds finish together — crossed with the
+    hyper-parameter and env-kwarg spaces."""
+    from ray import tune
+
+    cells = [
+        {"algo": a, "scenario": s, "seed": k, "timesteps": spec["timesteps"][s]}
+        for s in spec["scenarios"]
+        for a in spec["algos"]
+        for k in spec["seeds"]
+    ]
+    return {
+        "cell": tune.grid_search(cells),
+        "hp": {k: _to_tune(v) for k, v in spec["hyperparams"].items()},
+        "env_kwargs": {k: _to_tune(v) for k, v in spec["env_kwargs"].items()},
+        "evaluation": spec["evaluation"],
+        "inject_failure": spec["inject_failure"],
+    }
+
+
+def variant_label(spec: dict[str, Any], config: dict[str, Any]) -> str:
+    """The searched hyper-parameters of a trial as ``key=value`` (empty when nothing is searched)."""
+    parts = []
+    for group in ("hyperparams", "env_kwargs"):
+        short = "hp" if group == "hyperparams" else "env_kwargs"
+        for key, val in spec[group].items():
+            if isinstance(val, dict) and len(val) == 1 and next(iter(val)) in _SPACES:
+                v = config[short][key]
+                parts.append(f"{key}={v:.3g}" if isinstance(v, float) else f"{key}={v}")
+    return ", ".join(parts)
+
+
+# --------------------------------------------------------------------------------------------
+# one trial (runs in a Ray worker)
+
+_RUN_FILES = (
+    "attempts.txt",
+    "config.yml",
+    "args.yml",
+    "command.txt",
+    "env_kwargs.yml",
+    "algo.txt",
+    "eval.csv",
+    "learning_curve.png",
+    "best_model.zip",
+    "vecnormalize.pkl",
+    "progress.csv",
+)
+
+
+def _pack(run_dir: Path, dest: Path, steps: int | None) -> None:
+    """Copy the run's records (and the checkpoint of ``steps``) into a checkpoint folder."""
+    for name in _RUN_FILES:
+        if (run_dir / name).is_file():
+            shutil.copy2(run_dir / name, dest / name)
+    for name in ("evaluate/results.json", "evaluate/results.md"):
+        if (run_dir / name).is_file():
+            (dest / "evaluate").mkdir(exist_ok=True)
+            shutil.copy2(run_dir / name, dest / name)
+    if steps is not None:
+        (dest / "checkpoints").mkdir()
+        for name in (f"model_{steps}.zip", f"vecnormalize_{steps}.pkl", f"replay_buffer_{steps}.pkl"):
+            if (run_dir / "checkpoints" / name).is_file():
+                shutil.copy2(run_dir / "checkpoints" / name, dest / "checkpoints" / name)
+
+
+def _latest_steps(run_dir: Path) -> int:
+    from .train_residual import latest_checkpoint
+
+    latest = latest_checkpoint(run_dir / "checkpoints")
+    return latest[0] if latest else 0
+
+
+class InjectedFailureError(RuntimeError):
+    """Raised once per trial after its first checkpoint when ``inject_failure: true`` (tests)."""
+
+
+def run_trial(config: dict[str, Any]) -> None:
+    """The Tune trainable: ``train_residual`` (resumed from Tune's checkpoint if there is one),
+    then the held-out ``evaluate`` of its best model; every validation and checkpoint is
+    reported to Tune, the last report carries the held-out metrics and the final checkpoint."""
+    from ray import tune
+
+    from .evaluate import evaluate
+    from .train_residual import _Trainer
+
+    cell = config["cell"]
+    run_dir = Path(tune.get_context().get_trial_dir()) / "run"
+    ckpt = tune.get_checkpoint()
+    if run_dir.exists():  # a retry: start from Tune's checkpoint, not from what the failed run left
+        shutil.rmtree(run_dir)
+    if ckpt is not None:
+        with ckpt.as_directory() as d:
+            shutil.copytree(d, run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    # The attempt history travels in the checkpoints (a restored sweep may run in a new folder).
+    attempts_file = run_dir / "attempts.txt"
+    old = attempts_file.read_text() if attempts_file.is_file() else ""
+    attempt = 1 + len(old.splitlines())
+    start = f"checkpoint at {_latest_steps(run_dir)} steps" if ckpt is not None else "scratch"
+    atomic_write_text(attempts_file, old + f"attempt {attempt} at {time.time():.0f} from {start}\n")
+
+    args = argparse.Namespace(
+        algo=cell["algo"],
+        scenario=cell["scenario"],
+        timesteps=int(cell["timesteps"]),
+        seed=int(cell["seed"]),
+        out=str(run_dir),
+        resume=ckpt is not None,
+        env_kwargs=config.get("env_kwargs") or None,
+        hp=config.get("hp") or None,
+        no_progress=True,
+    )
+    common = {"attempt": attempt}
+
+    def report(event: dict[str, Any]) -> None:
+        metrics = {**common, "timesteps": event["timesteps"]}
+        if event["validation_score"] is not None:
+            metrics[f"validation_{PRIMARY}"] = event["validation_score"]
+        if math.isfinite(event["best_validation_score"]):
+            metrics[f"best_validation_{PRIMARY}"] = event["best_validation_score"]
+        if event["checkpoint"] is None:
+            tune.report(metrics)
+            return
+        with tempfile.TemporaryDirectory() as tmp:
+            _pack(run_dir, Path(tmp), event["checkpoint"])
+            tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(tmp))
+        if config.get("inject_failure") and attempt == 1:
+            raise InjectedFailureError(f"injected failure after checkpoint {event['checkpoint']}")
+
+    trainer = _Trainer(args, reporter=report)
+    t0 = time.perf_counter()
+    trainer.run()
+    train_s = time.perf_counter() - t0
+    ev = config["evaluation"]
+    rows = evaluate(
+        [cell["scenario"]], [str(run_dir)], ev["episodes"], ev["seed"], run_dir / "evaluate", progress=False
+    )
+    from .train_residual import read_best
+
+    final = {
+        **common,
+        "timesteps": trainer.timesteps,
+        "resumed_from": trainer.resumed_from,
+        "train_seconds": train_s,
+        f"best_validation_{PRIMARY}": read_best(run_dir / "eval.csv"),
+        "held_out": {name: m["mean"] for name, m in rows[0]["metrics"].items()},  # evaluate's names
+    }
+    with tempfile.TemporaryDirectory() as tmp:
+        _pack(run_dir, Path(tmp), None)
+        tune.report(final, checkpoint=tune.Checkpoint.from_directory(tmp))
+
+
+# --------------------------------------------------------------------------------------------
+# the driver
+
+
+def _trial_dirname(trial) -> str:
+    c = trial.config["cell"]
+    return f"{c['algo']}_{c['scenario']}_s{c['seed']}_{trial.trial_id}"
+
+
+def _init_ray(address: str | None) -> None:
+    import ray
+
+    if address:
+        ray.init(
+            address=address,
+            runtime_env={"working_dir": str(ROOT), "excludes": _EXCLUDES},
+            log_to_driver=True,
+        )
+        return
+    path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
+    ray.init(
+        num_cpus=os.cpu_count(),
+        include_dashboard=False,
+        object_store_memory=200 * 1024 * 1024,
+        runtime_env={"env_vars": {"PYTHONPATH": path}},
+        log_to_driver=False,
+    )
+
+
+def run_sweep(spec: dict[str, Any], out: Path, address: str | None = None, resume: bool = False) -> int:
+    """Run (or resume) the sweep; export finished trials and write the summary. Returns the
+    number of trials that did not finish (0 = complete)."""
+    import ray
+    from ray import tune
+
+    out = out.resolve()
+    exp = out / "tune"
+    if resume and not tune.Tuner.can_restore(str(exp)):
+        raise UsageError(f"--resume: no sweep to resume in {exp}")
+    if not resume and exp.exists():
+        raise UsageError(f"{exp} exists: pass --resume to continue that sweep, or choose another --out")
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "sweep.yml", yaml.safe_dump(spec, sort_keys=False))
+    _init_ray(address)
+    trainable = tune.with_resources(run_trial, spec["resources"])
+    t0 = time.time()
+    try:
+        if resume:
+            tuner = tune.Tuner.restore(str(exp), trainable, resume_errored=True)
+        else:
+            tuner = tune.Tuner(
+                trainable,
+                param_space=param_space(spec),
+                tune_config=tune.TuneConfig(
+                    num_samples=spec["num_samples"],
+                    max_concurrent_trials=spec["max_concurrent_trials"] or None,
+                    trial_dirname_creator=_trial_dirname,
+                    trial_name_creator=_trial_dirname,
+                ),
+                run_config=tune.RunConfig(
+                    name="tune",
+                    storage_path=str(out),
+                    failure_config=tune.FailureConfig(max_failures=spec["max_failures"]),
+                    checkpoint_config=tune.CheckpointConfig(num_to_keep=spec["checkpoints_to_keep"]),
+                    verbose=1,
+                ),
+            )
+        grid = tuner.fit()
+    finally:
+        wall = time.time() - t0
+        ray.shutdown()
+    trials, unfinished = collect(spec, grid, out)
+    _append_timing(out, wall, len(trials), spec)
+    write_summary(spec, trials, out)
+    return unfinished
+
+
+def collect(spec: dict[str, Any], grid, out: Path) -> tuple[list[dict[str, Any]], int]:
+    """Finished trials as records; their final checkpoints copied to DIR/trials/<name>/."""
+    trials, unfinished = [], 0
+    for res in grid:
+        m = res.metrics or {}
+        if not m.get("held_out") or res.checkpoint is None:
+            unfinished += 1
+            continue
+        cell = res.config["cell"]
+        name = Path(res.path).name
+        dest = out / "trials" / name
+        if not (dest / "best_model.zip").is_file():
+            tmp = out / "trials" / f".{name}.partial"
+            if tmp.exists():
+                shutil.rmtree(tmp)
+            with res.checkpoint.as_directory() as d:
+                shutil.copytree(d, tmp)
+            if dest.exists():
+                shutil.rmtree(dest)
+            os.replace(tmp, dest)
+        attempts = dest / "attempts.txt"
+        trials.append(
+            {
+                "name": name,
+                "algo": cell["algo"],
+                "scenario": cell["scenario"],
+                "seed": cell["seed"],
+                "timesteps": m["timesteps"],
+                "variant": variant_label(spec, res.config),
+                "config": {"hp": res.config.get("hp", {}), "env_kwargs": res.config.get("env_kwargs", {})},
+                "attempts": len(attempts.read_text().splitlines()) if attempts.is_file() else None,
+                "resumed_from": m.get("resumed_from", 0),
+                "train_seconds": m.get("train_seconds"),
+                "trial_seconds": m.get("time_total_s"),
+                "best_validation_score": m[f"best_validation_{PRIMARY}"],
+                "metrics": dict(m["held_out"]),
+                "model": str(dest),
+            }
+        )
+    trials.sort(key=lambda t: (t["scenario"], t["algo"], t["variant"], t["seed"]))
+    return trials, unfinished
+
+
+def reference_scores(spec: dict[str, Any], out: Path) -> dict[str, float]:
+    """The paper's controller on the sweep's held-out episodes (cached in DIR/reference.json)."""
+    from .evaluate import evaluate
+
+    path = out / "reference.json"
+    ev = spec["evaluation"]
+    cached = json.loads(path.read_text()) if path.is_file() else {}
+    if cached.get("evaluation") != ev or set(cached.get("scores", {})) != set(spec["scenarios"]):
+        with tempfile.TemporaryDirectory() as tmp:
+            rows = evaluate(spec["scenarios"], ["ctc"], ev["episodes"], ev["seed"], Path(tmp), progress=False)
+        cached = {"evaluation": ev, "scores": {r["scenario"]: r["metrics"][PRIMARY]["mean"] for r in rows}}
+        atomic_write_text(path, json.dumps(cached, indent=2) + "\n")
+    return cached["scores"]
+
+
+def write_summary(spec: dict[str, Any], trials: list[dict[str, Any]], out: Path) -> dict[str, Any] | None:
+    from .aggregate import plot_profiles, summarize_trials, summary_markdown
+
+    atomic_write_text(out / "trials.json", json.dumps(trials, indent=2) + "\n")
+    if not trials:
+        return None
+    ref = reference_scores(spec, out)
+    boot = spec["bootstrap"]
+    summary = summarize_trials(trials, ref, reps=boot["reps"], seed=boot["seed"])
+    summary["sweep"] = spec["name"]
+    summary["timing"] = (
+        json.loads((out / "timing.json").read_text()) if (out / "timing.json").is_file() else []
+    )
+    atomic_write_text(out / "summary.json", json.dumps(summary, indent=2) + "\n")
+    atomic_write_text(out / "summary.md", summary_markdown(summary, f"Sweep `{spec['name']}`"))
+    plot_profiles(summary, out, seed=boot["seed"])
+    return summary
+
+
+def _append_timing(out: Path, wall: float, finished: int, spec: dict[str, Any]) -> None:
+    """Each driver session's wall time, for trials-per-hour figures (DIR/timing.json)."""
+    path = out / "timing.json"
+    rows = json.loads(path.read_text()) if path.is_file() else []
+    rows.append(
+        {
+            "wall_seconds": round(wall, 1),
+            "finished_trials_total": finished,
+            "max_concurrent_trials": spec["max_concurrent_trials"],
+            "cpus": os.cpu_count(),
+        }
+    )
+    atomic_write_text(path, json.dumps(rows, indent=2) + "\n")
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python -m baselines.sweep",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--config", required=True, help="a sweep YAML (configs/sweeps/)")
+    parser.add_argument("--out", required=True, help="the sweep's folder")
+    parser.add_argument("--address", help="an existing Ray cluster (default: start a local Ray)")
+    parser.add_argument("--resume", action="store_true", help="continue the sweep in --out")
+    parser.add_argument(
+        "--max-concurrent", type=int, help="override max_concurrent_trials (0 = as many as fit)"
+    )
+    args = parser.parse_args(argv)
+    try:
+        spec = load_sweep(args.config)
+        if args.max_concurrent is not None:
+            if args.max_concurrent < 0:
+                raise UsageError(f"--max-concurrent must be >= 0; got {args.max_concurrent}")
+            spec["max_concurrent_trials"] = args.max_concurrent
+        try:
+            import ray  # noqa: F401
+            import rliable  # noqa: F401
+        except ImportError as exc:
+            raise UsageError(f'{exc.name} is missing: pip install -e ".[sweep]"') from None
+        unfinished = run_sweep(spec, Path(args.out), args.address, args.resume)
+    except UsageError as exc:
+        print(f"sweep: error: {exc}", file=sys.stderr)
+        return 2
+    out = Path(args.out)
+    if (out / "summary.md").is_file():
+        print((out / "summary.md").read_text())
+    if unfinished:
+        print(f"sweep: {unfinished} trial(s) did not finish; continue with --resume", file=sys.stderr)
+        return 1
+    print(f"sweep complete: {out}/summary.md, summary.json, trials.json, performance_profiles.png")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
