@@ -197,6 +197,13 @@ def summary_markdown(summary: dict[str, Any], title: str) -> str:
             f"[{r['ci_low']:.3g}, {r['ci_high']:.3g}] | {r['median']:.3g} | "
             f"{r['min']:.3g} – {r['max']:.3g} | {ctc} | {r['selected_seed']} ({r['selected_score']:.3g}) |"
         )
+    picks = [r for r in summary["rows"] if r.get("selected_trial")]
+    if picks:
+        lines += ["", "Ship the selected seed of a row (its folder under DIR/trials/):", "", "```bash"]
+        lines += [
+            f"python -m baselines.ship DIR/trials/{r['selected_trial']} --as {r['scenario']}" for r in picks
+        ]
+        lines += ["```"]
     if summary["normalized"]:
         lines += [
             "",

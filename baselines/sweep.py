@@ -1,7 +1,7 @@
 """Multi-seed sweeps of residual agents on Ray Tune.
 
     python -m baselines.sweep --config configs/sweeps/<name>.yaml --out DIR
-                              [--address ADDRESS] [--resume] [--max-concurrent N]
+                              [--address ADDRESS] [--resume] [--max-concurrent N] [--summarize]
 
 The YAML names the grid (algorithms × scenarios × seeds × hyper-parameter values or search
 spaces), the timesteps per trial, the held-out evaluation and the resources per trial; see
@@ -19,7 +19,8 @@ checkpoint (``max_failures``); an interrupted sweep (Ctrl-C, a lost driver) cont
 Writes DIR/tune/ (Tune's experiment), DIR/trials/<trial>/ (each finished trial's best model and
 records, shippable with ``python -m baselines.ship``), DIR/trials.json, DIR/reference.json (the
 paper's controller on the same held-out episodes), DIR/summary.json, DIR/summary.md and the
-performance-profile PNGs, all atomically. Needs the ``sweep`` extra: ``pip install -e ".[sweep]"``.
+performance-profile PNGs, all atomically; ``--summarize`` rewrites these from the finished
+trials without running anything. Needs the ``sweep`` extra: ``pip install -e ".[sweep]"``.
 """
 
 from __future__ import annotations
@@ -450,6 +451,20 @@ def run_sweep(spec: dict[str, Any], out: Path, address: str | None = None, resum
     return unfinished
 
 
+def summarize_only(spec: dict[str, Any], out: Path) -> int:
+    """Export and summarise the finished trials of the sweep in ``out`` without running any (also
+    while the sweep itself is still running elsewhere). Returns the number of unfinished trials."""
+    from ray import tune
+
+    exp = out.resolve() / "tune"
+    if not tune.Tuner.can_restore(str(exp)):
+        raise UsageError(f"--summarize: no sweep in {exp}")
+    grid = tune.Tuner.restore(str(exp), run_trial).get_results()
+    trials, unfinished = collect(spec, grid, out.resolve())
+    write_summary(spec, trials, out.resolve())
+    return unfinished
+
+
 def collect(spec: dict[str, Any], grid, out: Path) -> tuple[list[dict[str, Any]], int]:
     """Finished trials as records; their final checkpoints copied to DIR/trials/<name>/."""
     trials, unfinished = [], 0
@@ -553,7 +568,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--address", help="an existing Ray cluster (default: start a local Ray)")
     parser.add_argument("--resume", action="store_true", help="continue the sweep in --out")
     parser.add_argument(
-        "--max-concurrent", type=int, help="override max_concurrent_trials (0 = as many as fit)"
+        "--summarize",
+        action="store_true",
+        help="only export and summarise the finished trials in --out (runs nothing)",
+    )
+    parser.add_argument(
+        "--max-concurrent", type=int, help="a new sweep's max_concurrent_trials (0 = as many as fit)"
     )
     args = parser.parse_args(argv)
     try:
@@ -567,7 +587,10 @@ def main(argv: list[str] | None = None) -> int:
             import rliable  # noqa: F401
         except ImportError as exc:
             raise UsageError(f'{exc.name} is missing: pip install -e ".[sweep]"') from None
-        unfinished = run_sweep(spec, Path(args.out), args.address, args.resume)
+        if args.summarize:
+            unfinished = summarize_only(spec, Path(args.out))
+        else:
+            unfinished = run_sweep(spec, Path(args.out), args.address, args.resume)
     except UsageError as exc:
         print(f"sweep: error: {exc}", file=sys.stderr)
         return 2
@@ -575,8 +598,9 @@ def main(argv: list[str] | None = None) -> int:
     if (out / "summary.md").is_file():
         print((out / "summary.md").read_text())
     if unfinished:
-        print(f"sweep: {unfinished} trial(s) did not finish; continue with --resume", file=sys.stderr)
-        return 1
+        what = "are not finished (yet)" if args.summarize else "did not finish; continue with --resume"
+        print(f"sweep: {unfinished} trial(s) {what}", file=sys.stderr)
+        return 0 if args.summarize else 1
     print(f"sweep complete: {out}/summary.md, summary.json, trials.json, performance_profiles.png")
     return 0
 

@@ -1,0 +1,219 @@
+"""baselines.sweep (Ray Tune) and baselines.aggregate (rliable): config validation, the
+statistics against rliable and known answers, and real sweeps on a local Ray — a tiny one, one
+whose trial fails once, and one interrupted and resumed."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+from rliable import library as rly
+from rliable import metrics as rly_metrics
+
+from baselines.aggregate import at_most_profile, iqm_with_ci, profiles, summarize_trials
+from baselines.common import ROOT, UsageError
+from baselines.sweep import load_sweep
+from ctc_gym.scoring import PRIMARY
+
+TINY = ROOT / "configs" / "sweeps" / "tiny.yaml"
+
+
+def _config(tmp_path: Path, **changes) -> Path:
+    data = yaml.safe_load(TINY.read_text())
+    data.update(changes)
+    path = tmp_path / "sweep.yaml"
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+def _sweep(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "baselines.sweep", *args],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
+
+
+# ---------------------------------------------------------------------------------- config
+
+
+@pytest.mark.parametrize(
+    ("changes", "needle"),
+    [
+        ({"colour": "red"}, "colour"),
+        ({"algos": ["dqn"]}, "algos"),
+        ({"scenarios": ["moon"]}, "scenarios"),
+        ({"seeds": [0, 0]}, "seeds"),
+        ({"seeds": [-1]}, "seeds"),
+        ({"timesteps": -5}, "timesteps.default"),
+        ({"timesteps": {"nowhere": 10, "default": 5}}, "timesteps.nowhere"),
+        ({"hyperparams": {"learning_rte": 1e-3}}, "hyperparams.learning_rte"),
+        ({"hyperparams": {"learning_rate": {"loguniform": [0.0, 1e-3]}}}, "hyperparams.learning_rate"),
+        ({"hyperparams": {"n_epochs": {"grid": []}}}, "hyperparams.n_epochs"),
+        ({"evaluation": {"episodes": 0}}, "evaluation.episodes"),
+        ({"evaluation": {"seed": 5}}, "evaluation.seed"),
+        ({"resources": {"cpu": -1}}, "resources.cpu"),
+        ({"max_failures": -1}, "max_failures"),
+    ],
+)
+def test_bad_sweep_config_names_the_field(tmp_path, changes, needle):
+    with pytest.raises(UsageError, match=needle.replace(".", r"\.")):
+        load_sweep(_config(tmp_path, **changes))
+
+
+def test_shipped_sweep_config_is_valid_with_five_seeds():
+    spec = load_sweep(ROOT / "configs" / "sweeps" / "shipped.yaml")
+    assert len(spec["seeds"]) >= 5
+    shipped = sorted(p.name for p in (ROOT / "baselines" / "models").iterdir() if p.is_dir())
+    assert set(shipped) <= set(spec["scenarios"])
+
+
+def test_sweep_cli_bad_config_exits_with_one_line(tmp_path):
+    p = _sweep("--config", str(_config(tmp_path, seeds=[0, 0])), "--out", str(tmp_path / "out"))
+    assert p.returncode == 2
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert len(lines) == 1 and "seeds" in lines[0], p.stderr
+
+
+# ---------------------------------------------------------------------------------- statistics
+
+
+@pytest.mark.filterwarnings("ignore::FutureWarning")
+def test_iqm_known_answer_and_equal_to_rliable():
+    scores = np.arange(1.0, 9.0)[:, None]  # 8 runs, 1 task: IQM = mean(3, 4, 5, 6) = 4.5
+    iqm, lo, hi = iqm_with_ci({"a": scores}, reps=5000, seed=3)["a"]
+    assert iqm == pytest.approx(4.5, abs=1e-12)
+    assert lo < iqm < hi
+    point, ci = rly.get_interval_estimates(
+        {"a": scores},
+        lambda x: np.array([rly_metrics.aggregate_iqm(x)]),
+        reps=5000,
+        random_state=np.random.RandomState(3),
+    )
+    assert (iqm, lo, hi) == pytest.approx((point["a"][0], ci["a"][0, 0], ci["a"][1, 0]), abs=1e-12)
+    # identical runs: nothing to resample, the interval collapses onto the point
+    iqm, lo, hi = iqm_with_ci({"b": np.full((5, 2), 2.5)}, reps=500)["b"]
+    assert iqm == lo == hi == 2.5
+
+
+def test_bootstrap_is_stratified_by_task():
+    # Task 0 scores ~1, task 1 scores ~100: resampling runs *within* tasks keeps every replicate
+    # half from each task, so the IQM's interval stays strictly between the two levels.
+    rng = np.random.default_rng(0)
+    mat = np.stack([1 + 0.01 * rng.standard_normal(6), 100 + 0.01 * rng.standard_normal(6)], axis=1)
+    iqm, lo, hi = iqm_with_ci({"x": mat}, reps=4000)["x"]
+    assert iqm == pytest.approx(rly_metrics.aggregate_iqm(mat))
+    assert 1.1 < lo <= iqm <= hi < 99.9
+
+
+def test_at_most_profile_and_bands():
+    taus = np.array([0.5, 2.0, 2.5, 10.0])
+    np.testing.assert_allclose(
+        at_most_profile(np.array([[1.0], [2.0], [3.0], [4.0]]), taus), [0, 0.5, 0.5, 1]
+    )
+    prof, cis = profiles({"a": np.array([[1.0], [2.0], [3.0], [4.0]])}, taus, reps=500)
+    np.testing.assert_allclose(prof["a"], [0, 0.5, 0.5, 1])
+    assert np.all(cis["a"][0] <= prof["a"] + 1e-12) and np.all(prof["a"] <= cis["a"][1] + 1e-12)
+
+
+def test_summary_selects_by_validation_and_normalises_by_the_controller():
+    trials = [
+        {"scenario": "s", "algo": "ppo", "seed": k, "metrics": {PRIMARY: v}, "best_validation_score": bv}
+        for k, v, bv in [(0, 4.0, 3.0), (1, 1.0, 9.0), (2, 2.0, 1.0), (3, 3.0, 5.0)]
+    ]
+    summ = summarize_trials(trials, {"s": 4.0}, reps=500)
+    (row,) = summ["rows"]
+    assert row["seeds"] == [0, 1, 2, 3]
+    assert row["iqm"] == pytest.approx(2.5)  # mean of the middle two of 1, 2, 3, 4
+    assert row["selected_seed"] == 2  # best validation, although seed 1 has the best held-out score
+    (norm,) = summ["normalized"]
+    assert norm["iqm"] == pytest.approx(2.5 / 4.0)
+    assert norm["fraction_better_than_ctc"] == pytest.approx(0.75)
+    with pytest.raises(ValueError, match="finite"):
+        iqm_with_ci({"x": np.array([[1.0], [np.nan]])})
+
+
+# ---------------------------------------------------------------------------------- real sweeps
+
+
+def _trials(out: Path) -> list[dict]:
+    return json.loads((out / "trials.json").read_text())
+
+
+def test_tiny_sweep_on_local_ray(tmp_path):
+    out = tmp_path / "sweep"
+    p = _sweep("--config", str(TINY), "--out", str(out))
+    assert p.returncode == 0, p.stderr[-3000:]
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["metric"] == PRIMARY
+    (row,) = summary["rows"]
+    assert row["seeds"] == [0, 1]
+    for key in ("iqm", "ci_low", "ci_high", "median", "ctc", "selected_seed"):
+        assert key in row
+    assert row["ci_low"] <= row["iqm"] <= row["ci_high"]
+    assert "95 % CI" in (out / "summary.md").read_text()
+    assert (out / "performance_profiles.png").stat().st_size > 10_000
+    trials = _trials(out)
+    assert len(trials) == 2 and all(t["timesteps"] == 512 and t["attempts"] == 1 for t in trials)
+    # the trial's scores are baselines.evaluate's, under the same names
+    from baselines.evaluate import evaluate
+
+    rows = evaluate(["paper"], [trials[0]["model"]], 1, 100_000, tmp_path / "ev", progress=False)
+    assert set(trials[0]["metrics"]) == set(rows[0]["metrics"])
+    assert trials[0]["metrics"][PRIMARY] == pytest.approx(rows[0]["metrics"][PRIMARY]["mean"], rel=1e-12)
+    assert row["ctc"] == pytest.approx(0.335, abs=0.001)  # the paper's controller, same episode
+
+
+def test_trial_that_fails_once_is_retried_from_its_checkpoint(tmp_path):
+    out = tmp_path / "sweep"
+    p = _sweep("--config", str(_config(tmp_path, seeds=[0], inject_failure=True)), "--out", str(out))
+    assert p.returncode == 0, p.stderr[-3000:]
+    assert "injected failure after checkpoint 256" in p.stdout + p.stderr
+    (trial,) = _trials(out)
+    assert trial["attempts"] == 2
+    assert trial["resumed_from"] == 256 and trial["timesteps"] == 512
+    lines = (Path(trial["model"]) / "attempts.txt").read_text().splitlines()
+    assert "from scratch" in lines[0] and "from checkpoint at 256 steps" in lines[1]
+
+
+def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
+    out = tmp_path / "sweep"
+    cfg = _config(tmp_path, seeds=[0, 1, 2], max_concurrent_trials=1)
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "baselines.sweep", "--config", str(cfg), "--out", str(out)],
+        cwd=ROOT,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
+    deadline = time.time() + 300
+    while time.time() < deadline and len(list((out / "tune").glob("ppo_paper_s*"))) < 2:
+        time.sleep(0.2)  # one trial at a time: the second trial's folder means the first finished
+    assert proc.poll() is None, "the sweep ended before it could be interrupted"
+    os.kill(proc.pid, signal.SIGINT)
+    log, _ = proc.communicate(timeout=300)
+    assert proc.returncode == 1, log[-3000:]
+    assert "continue with --resume" in log
+    first = _trials(out)
+    assert [t["seed"] for t in first] == [0]
+    stamp = (Path(first[0]["model"]) / "best_model.zip").stat().st_mtime_ns
+
+    p = _sweep("--config", str(cfg), "--out", str(out), "--resume")
+    assert p.returncode == 0, p.stderr[-3000:]
+    trials = _trials(out)
+    assert [t["seed"] for t in trials] == [0, 1, 2]
+    assert all(t["timesteps"] == 512 for t in trials)
+    assert trials[0]["attempts"] == 1  # the finished trial did not run again
+    assert trials[0]["metrics"] == first[0]["metrics"]
+    assert (Path(trials[0]["model"]) / "best_model.zip").stat().st_mtime_ns == stamp
+    assert len(json.loads((out / "timing.json").read_text())) == 2
