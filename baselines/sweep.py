@@ -395,6 +395,7 @@ def _init_ray(address: str | None) -> None:
         return
     path = os.pathsep.join(p for p in (str(ROOT), os.environ.get("PYTHONPATH", "")) if p)
     ray.init(
+        address="local",  # a new Ray of our own, even if another one runs on this machine
         num_cpus=os.cpu_count(),
         include_dashboard=False,
         object_store_memory=200 * 1024 * 1024,
