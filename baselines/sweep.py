@@ -304,6 +304,8 @@ def run_trial(config: dict[str, Any]) -> None:
     reported to Tune, the last report carries the held-out metrics and the final checkpoint."""
     from ray import tune
 
+    import ctc_gym
+
     from .evaluate import evaluate
     from .train_residual import _Trainer
 
@@ -368,6 +370,7 @@ def run_trial(config: dict[str, Any]) -> None:
         "train_seconds": train_s,
         f"best_validation_{PRIMARY}": read_best(run_dir / "eval.csv"),
         "held_out": {name: m["mean"] for name, m in rows[0]["metrics"].items()},  # evaluate's names
+        "code": str(Path(ctc_gym.__file__).resolve().parents[1]),  # where the worker got the project
     }
     with tempfile.TemporaryDirectory() as tmp:
         _pack(run_dir, Path(tmp), None)
@@ -503,6 +506,7 @@ def collect(spec: dict[str, Any], grid, out: Path) -> tuple[list[dict[str, Any]]
                 "best_validation_score": m[f"best_validation_{PRIMARY}"],
                 "metrics": dict(m["held_out"]),
                 "model": str(dest),
+                "code": m.get("code"),
             }
         )
     trials.sort(key=lambda t: (t["scenario"], t["algo"], t["variant"], t["seed"]))

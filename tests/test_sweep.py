@@ -217,3 +217,42 @@ def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
     assert trials[0]["metrics"] == first[0]["metrics"]
     assert (Path(trials[0]["model"]) / "best_model.zip").stat().st_mtime_ns == stamp
     assert len(json.loads((out / "timing.json").read_text())) == 2
+
+
+def test_sweep_joins_an_existing_cluster_and_ships_the_project(tmp_path):
+    # A Ray "cluster" of one node, started apart from the sweep; the sweep joins it by address
+    # and its workers import the project from Ray's runtime environment, not from this checkout.
+    env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
+    head = subprocess.Popen(
+        [
+            sys.executable,
+            "-c",
+            "import sys, ray; ray.init(address='local', num_cpus=2, include_dashboard=False, "
+            "object_store_memory=100 * 2**20); print(ray.get_runtime_context().gcs_address, flush=True); "
+            "sys.stdin.read(); ray.shutdown()",
+        ],
+        stdin=subprocess.PIPE,
+        stdout=subprocess.PIPE,
+        text=True,
+        env=env,
+    )
+    try:
+        address = head.stdout.readline().strip()
+        assert address, "the head did not start"
+        out = tmp_path / "sweep"
+        p = subprocess.run(
+            [sys.executable, "-m", "baselines.sweep", "--config", str(_config(tmp_path, seeds=[0]))]
+            + ["--out", str(out), "--address", address],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=600,
+            env=env,
+        )
+        assert p.returncode == 0, p.stderr[-3000:]
+        (trial,) = _trials(out)
+        assert trial["timesteps"] == 512
+        assert Path(trial["code"]) != ROOT and "runtime_resources" in trial["code"], trial["code"]
+    finally:
+        head.stdin.close()
+        head.wait(timeout=60)
