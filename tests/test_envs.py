@@ -332,3 +332,37 @@ def test_vector_env_tables_stay_right_past_the_table_cache():
         vobs, *_ = vec.step(np.zeros((2, 1)))  # NEXT_STEP autoreset: new randomised episodes
         sobs = [e.reset()[0] for e in singles]
         assert np.array_equal(vobs, np.stack(sobs))
+
+
+def test_threaded_vector_step_equals_the_serial_one():
+    # From PARALLEL_MIN envs on, the batch is stepped in parallel chunks that share scratch slots
+    # (one per chunk); the result must not depend on that: same as the one-thread serial loop.
+    import numba
+
+    from ctc_gym.envs.core import SimBatch
+
+    if numba.config.NUMBA_NUM_THREADS < 2:
+        pytest.skip("one thread only: the parallel path cannot run")
+    kwargs = dict(
+        residual=True,
+        randomize_trajectory={"distance": [0.2, 0.4], "steepness": [1.0, 1.5], "center": [0.8, 1.2]},
+        sensor_noise={"position": 1e-4, "velocity": 1e-3},
+        force_limit=0.5,
+    )
+    n = SimBatch.PARALLEL_MIN + 32
+    runs = []
+    threads = numba.get_num_threads()
+    try:
+        for k in (1, 2):
+            numba.set_num_threads(k)
+            env = CartPoleNatCoordVectorEnv(num_envs=n, **kwargs)
+            obs, _ = env.reset(seed=5)
+            rng = np.random.default_rng(0)
+            out = [obs]
+            for _ in range(120):
+                obs, rew, term, trunc, _ = env.step(rng.uniform(-1, 1, (n, 1)))
+                out += [obs, rew[:, None]]
+            runs.append(np.concatenate(out, axis=1))
+    finally:
+        numba.set_num_threads(threads)
+    np.testing.assert_array_equal(runs[0], runs[1])

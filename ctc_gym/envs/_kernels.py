@@ -74,6 +74,7 @@ CIDX = np.zeros(0, dtype=np.int64)
 
 def observe_one(
     b,
+    sc,
     residual,
     q,
     v,
@@ -109,7 +110,10 @@ def observe_one(
 ):
     """Measure env b at its current instant, run the controller there (residual env), write obs.
 
-    Returns False (and leaves ``obs[b]`` untouched) if the state is not finite.
+    ``sc`` selects the scratch slot of the plant/controller workspaces (``pws``, ``cws``, ...):
+    pure temporaries, one slot per chunk of envs stepped together rather than one per env, so
+    that a batch's working set stays in cache. Returns False (and leaves ``obs[b]`` untouched) if
+    the state is not finite.
     """
     n = q.shape[1]
     nl = uctc.shape[1]
@@ -145,9 +149,9 @@ def observe_one(
             qdes[b],
             ydes[b],
             stats[b],
-            cws[b],
-            cwm[b],
-            ciws[b],
+            cws[sc],
+            cwm[sc],
+            ciws[sc],
         )
         for j in range(nl):
             uctc[b, j] = w[b, n - nl + j]
@@ -194,6 +198,7 @@ def observe_one(
 
 def step_one(
     b,
+    sc,
     act,
     residual,
     rscale,
@@ -274,13 +279,14 @@ def step_one(
             cmd[j] = tmp
         dpos[b] = (p0 + 1) % ndelay
     sat[b] = plant_step_f(
-        q[b], v[b], cmd, umax, applied[b], pp[b], minvp[b], alpha, beta, h, nsub, pws[b], pwm[b], piws[b]
+        q[b], v[b], cmd, umax, applied[b], pp[b], minvp[b], alpha, beta, h, nsub, pws[sc], pwm[sc], piws[sc]
     )
     kstep[b] += 1
-    pos_res, vel_res = residuals_f(q[b], v[b], pp[b], pws[b], pwm[b], piws[b])
+    pos_res, vel_res = residuals_f(q[b], v[b], pp[b], pws[sc], pwm[sc], piws[sc])
     cres[b] = pos_res
     finite = observe_one(
         b,
+        sc,
         residual,
         q,
         v,
@@ -351,6 +357,7 @@ def step_one(
 def step_range(
     lo,
     hi,
+    sc,
     active,
     act,
     residual,
@@ -410,11 +417,12 @@ def step_range(
     ndelay,
     nref,
 ):
-    """:func:`step_one` for the active envs b in [lo, hi), serially."""
+    """:func:`step_one` for the active envs b in [lo, hi), serially, with scratch slot ``sc``."""
     for b in range(lo, hi):
         if active[b]:
             step_one(
                 b,
+                sc,
                 act,
                 residual,
                 rscale,
@@ -536,7 +544,8 @@ def step_batch(
     ndelay,
     nref,
 ):
-    """:func:`step_range` over ``nchunks`` contiguous chunks of the batch, in parallel.
+    """:func:`step_range` over ``nchunks`` contiguous chunks of the batch, in parallel; chunk c
+    uses scratch slot c (the workspaces need at least ``nchunks`` slots).
 
     Chunks rather than single envs: handing the arrays to a callee from this (reference-counted)
     parallel loop costs atomic reference-count updates that the threads contend for, so it is
@@ -550,6 +559,7 @@ def step_batch(
         step_range(
             lo,
             hi,
+            c,
             active,
             act,
             residual,

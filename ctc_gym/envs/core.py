@@ -355,10 +355,13 @@ class SimBatch:
         self.q, self.v = f((B, n)), f((B, n))
         self.pp = np.tile(pm.params, (B, 1))
         self.minvp = np.tile(pm.mass_inv, (B, 1, 1))
+        # Scratch of the plant and controller kernels: one slot per chunk of the parallel step
+        # (see step_all), not one per env, so that a batch's working set stays in cache.
+        S = self.scratch_slots = min(B, self.CHUNKS_PER_THREAD * numba.config.NUMBA_NUM_THREADS)
         pws, pwm = plant_ws_shapes(n, m, l)
-        self.pws, self.pwm, self.piws = f((B,) + pws), f((B,) + pwm), f((B, m), dtype=np.int64)
+        self.pws, self.pwm, self.piws = f((S,) + pws), f((S,) + pwm), f((S, m), dtype=np.int64)
         cws, cwm = ctrl_ws_shapes(n, m, l)
-        self.cws, self.cwm, self.ciws = f((B,) + cws), f((B,) + cwm), f((B, n + m), dtype=np.int64)
+        self.cws, self.cwm, self.ciws = f((S,) + cws), f((S,) + cwm), f((S, n + m), dtype=np.int64)
         self.w, self.qu_prev, self.yu_prev = f((B, n + m)), f((B, n - l)), f((B, n - l))
         self.qdes, self.ydes, self.stats = f((B, n)), f((B, n)), f((B, 5))
         self.pn = np.ascontiguousarray(nom.params)
@@ -433,7 +436,7 @@ class SimBatch:
         q, v = entry["q0"].copy(), entry["qdot0"].copy()
         if (
             self.pk.project(
-                q, v, self.pp[b], self.minvp[b], 1e-14, 50, self.pws[b], self.pwm[b], self.piws[b]
+                q, v, self.pp[b], self.minvp[b], 1e-14, 50, self.pws[0], self.pwm[0], self.piws[0]
             )
             < 0
         ):
@@ -450,7 +453,7 @@ class SimBatch:
         self.sat[b] = False
         self.applied[b] = 0.0
         self.cres[b] = self.pk.residuals(
-            self.q[b], self.v[b], self.pp[b], self.pws[b], self.pwm[b], self.piws[b]
+            self.q[b], self.v[b], self.pp[b], self.pws[0], self.pwm[0], self.piws[0]
         )[0]
         mq = self.q[b] + (self.noise[b, 0, : self.n] if self.noise_on else 0.0)
         mv = self.v[b] + (self.noise[b, 0, self.n :] if self.noise_on else 0.0)
@@ -458,6 +461,7 @@ class SimBatch:
         self.stats[b] = 0.0
         ok = self.ek.observe_one(
             b,
+            0,
             opts.residual,
             self.q,
             self.v,
@@ -557,18 +561,22 @@ class SimBatch:
         )
 
     def step_one(self, b: int) -> None:
-        self.ek.step_one(b, *self._args())
+        self.ek.step_one(b, 0, *self._args())
 
     #: Below this many envs the batch is stepped on one thread: starting the thread team costs
     #: more than it saves (and busy-waiting threads steal the cores of parallel training runs).
     PARALLEL_MIN = 64
 
+    #: Chunks per thread of the parallel step (a little slack for uneven Newton iteration counts).
+    CHUNKS_PER_THREAD = 4
+
     def step_all(self, active: np.ndarray) -> None:
         threads = numba.get_num_threads()
         if self.B < self.PARALLEL_MIN or threads == 1:
-            self.ek.step_range(0, self.B, active, *self._args())
+            self.ek.step_range(0, self.B, 0, active, *self._args())
         else:
-            self.ek.step_batch(min(self.B, 4 * threads), active, *self._args())
+            nchunks = min(self.B, self.CHUNKS_PER_THREAD * threads, self.scratch_slots)
+            self.ek.step_batch(nchunks, active, *self._args())
 
     # ------------------------------------------------------------------ info helpers
     def newton_stats(self, b: int) -> tuple[int, float, bool]:
