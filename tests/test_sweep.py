@@ -256,3 +256,13 @@ def test_sweep_joins_an_existing_cluster_and_ships_the_project(tmp_path):
     finally:
         head.stdin.close()
         head.wait(timeout=60)
+
+
+def test_the_library_and_the_single_run_scripts_import_neither_ray_nor_rliable():
+    code = (
+        "import sys, ctc_gym, ctc_gym.envs.vector, ctc_gym.sb3, baselines.evaluate, "
+        "baselines.train_residual; "
+        "bad = [m for m in ('ray', 'rliable', 'arch') if m in sys.modules]; print(bad); sys.exit(bool(bad))"
+    )
+    p = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stdout + p.stderr
