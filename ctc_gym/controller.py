@@ -72,6 +72,7 @@ class ControllerKernels(NamedTuple):
 phi_f = phi_q_f = contraction_f = gen_force_f = gen_force_jac_f = input_matrix_f = None
 CIDX = UIDX = np.zeros(0, dtype=np.int64)  # indices of q_c and q_u in q
 NC = NU = 0  # their counts (l and n - l)
+N = M = 0  # coordinates and constraints
 
 _KERNEL_NAMES = (
     "_reduced_views",
@@ -93,9 +94,10 @@ _CACHE: dict[tuple, ControllerKernels] = {}
 _INLINED = ("assemble", "desired_acceleration", "jacobian_blocks", "_reduced_views")
 
 
-def controller_kernels(k: ModelKernels, controlled: tuple[int, ...], n: int) -> ControllerKernels:
-    """The controller kernels compiled for model functions ``k`` (once per model kind)."""
-    key = (id(k), tuple(controlled), n)
+def controller_kernels(k: ModelKernels, controlled: tuple[int, ...], n: int, m: int) -> ControllerKernels:
+    """The controller kernels compiled for model functions ``k`` with n coordinates and m
+    constraints (once per model kind). The sizes are compile-time constants of the kernels."""
+    key = (id(k), tuple(controlled), n, m)
     if key not in _CACHE:
         cidx = np.array(controlled, dtype=np.int64)
         uidx = np.array([i for i in range(n) if i not in controlled], dtype=np.int64)
@@ -110,13 +112,15 @@ def controller_kernels(k: ModelKernels, controlled: tuple[int, ...], n: int) -> 
             "UIDX": uidx,
             "NC": len(cidx),
             "NU": len(uidx),
+            "N": n,
+            "M": m,
         }
         module = sys.modules[__name__]
         tag = source_tag(
             module,
             _linalg,
             *[bindings[x] for x in list(bindings)[:6]],
-            repr((tuple(controlled), n)),
+            repr((tuple(controlled), n, m)),
         )
         fns = specialize(module, _KERNEL_NAMES, bindings, tag, parallel=("step_batch",), inline=_INLINED)
         _CACHE[key] = ControllerKernels(**{f: fns[f] for f in ControllerKernels._fields})
@@ -140,14 +144,14 @@ def assemble(qc, qu, out):
 def desired_acceleration(qd, yd, u, lam, qm, vm, p, minv, kp, kd, jac, hm, f, tn, acc):
     """acc = ÿᵈ = M⁻¹(−Φ_qᵀλ + Q + H u − K_P(qᵈ − q) − K_D(yᵈ − q̇)) (eqs. (13)-(14)); also fills
     jac = Φ_q(qᵈ) and hm = H(qᵈ). ``f``, ``tn``: (n,) scratch."""
-    n = qd.shape[0]
+    n = N
     phi_q_f(qd, p, jac)
     input_matrix_f(qd, p, hm)
     gen_force_f(qd, yd, p, f)
     mtv(jac, lam, tn)
     for i in range(n):
         s = f[i] - tn[i]
-        for j in range(u.shape[0]):
+        for j in range(NC):
             s += hm[i, j] * u[j]
         for j in range(n):
             s -= kp[i, j] * (qd[j] - qm[j]) + kd[i, j] * (yd[j] - vm[j])
@@ -159,7 +163,7 @@ def jacobian_blocks(qd, yd, u, lam, p, minv, kp, kd, jac, hm, dq, dv, a, ma, mb,
     """ma = M⁻¹A S_u, mb = M⁻¹B S_u, mh = M⁻¹H, mjt = M⁻¹Φ_qᵀ, where
     A = ∂(Φ_qᵀλ − Hu)/∂q + K_P − ∂Q/∂q and B = K_D − ∂Q/∂q̇, so that ∂ÿᵈ/∂q_u = −M⁻¹A S_u and
     ∂ÿᵈ/∂y_u = −M⁻¹B S_u (the blocks of eq. (21)). ``dq``, ``dv``, ``a``: (n, n) scratch."""
-    n = qd.shape[0]
+    n = N
     gen_force_jac_f(qd, yd, p, dq, dv)
     contraction_f(qd, lam, u, p, a)
     for i in range(n):
@@ -177,9 +181,9 @@ def jacobian_blocks(qd, yd, u, lam, p, minv, kp, kd, jac, hm, dq, dv, a, ma, mb,
 
 
 def _reduced_views(w, qm, yc, ws, wm):
-    n = qm.shape[0]
-    nl = yc.shape[1]
-    mm_ = w.shape[0] - NU - nl
+    n = N
+    nl = NC
+    mm_ = M
     qu, o = take(ws, 0, NU)
     qd, o = take(ws, o, n)
     yd, o = take(ws, o, n)
@@ -195,8 +199,8 @@ def _reduced_views(w, qm, yc, ws, wm):
 def reduced_residual(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, ws, wm):
     """Residual R of eqs. (20) with q_u = q_u,prev + h y_u eliminated, for w = [y_u, u, λ].
     Leaves qᵈ, yᵈ, Φ_q(qᵈ) and H(qᵈ) in the scratch for :func:`reduced_jacobian`."""
-    nl = yc.shape[1]
-    mm_ = w.shape[0] - NU - nl
+    nl = NC
+    mm_ = M
     yu = w[:NU]
     u = w[NU : NU + nl]
     lam = w[NU + nl :]
@@ -218,9 +222,9 @@ def reduced_residual(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, ws,
 def reduced_jacobian(w, qm, yc, p, minv, kp, kd, h, J, ws, wm):
     """Jacobian J of the reduced system (eq. (21) with the first block row eliminated) at the
     w of the last :func:`reduced_residual` call."""
-    n = qm.shape[0]
-    nl = yc.shape[1]
-    mm_ = w.shape[0] - NU - nl
+    n = N
+    nl = NC
+    mm_ = M
     u = w[NU : NU + nl]
     lam = w[NU + nl :]
     qu, qd, yd, acc, f, tn, ph, jac, hm = _reduced_views(w, qm, yc, ws, wm)
@@ -259,9 +263,9 @@ def reduced_jacobian(w, qm, yc, p, minv, kp, kd, h, J, ws, wm):
 def _full_parts(z, yc, qm, vm, p, minv, kp, kd, ws, wm):
     """Shared part of eqs. (20)-(21) at the full z = [q_u, y_u, u, λ]: fills qd, yd, acc (in
     ``ws``) and jac, hm (matrix slots 0, 1)."""
-    n = qm.shape[0]
-    nl = yc.shape[1]
-    mm_ = z.shape[0] - 2 * NU - nl
+    n = N
+    nl = NC
+    mm_ = M
     qd, o = take(ws, 0, n)
     yd, o = take(ws, o, n)
     acc, o = take(ws, o, n)
@@ -278,9 +282,9 @@ def _full_parts(z, yc, qm, vm, p, minv, kp, kd, ws, wm):
 
 def full_residual(z, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, ws, wm, out):
     """F(z) of eq. (20) for z = [q_u, y_u, u, λ] into ``out``; ``yc`` (3, l): q_cᵈ, y_cᵈ, ẏ_cᵈ."""
-    n = qm.shape[0]
-    nl = yc.shape[1]
-    mm_ = z.shape[0] - 2 * NU - nl
+    n = N
+    nl = NC
+    mm_ = M
     _full_parts(z, yc, qm, vm, p, minv, kp, kd, ws, wm)
     qd = ws[0:n]
     acc = ws[2 * n : 3 * n]
@@ -297,9 +301,9 @@ def full_residual(z, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, ws, wm, o
 
 def full_jacobian(z, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, ws, wm, J):
     """J = ∂F/∂z of eq. (21), (2n − l + m) square, into ``J``."""
-    n = qm.shape[0]
-    nl = yc.shape[1]
-    mm_ = z.shape[0] - 2 * NU - nl
+    n = N
+    nl = NC
+    mm_ = M
     _full_parts(z, yc, qm, vm, p, minv, kp, kd, ws, wm)
     qd = ws[0:n]
     yd = ws[n : 2 * n]
@@ -375,10 +379,10 @@ def step(
     ``want_cond``: it costs n + m triangular solves per iteration). ``ws``, ``wm``: float scratch
     of the shapes :func:`workspace_shapes` gives; ``iws``: int scratch (n + m,).
     """
-    nw = w.shape[0]
-    nl = yc.shape[1]
+    nw = NU + NC + M
+    nl = NC
     finite = True
-    for i in range(qm.shape[0]):
+    for i in range(N):
         finite = finite and np.isfinite(qm[i]) and np.isfinite(vm[i])
     for r in range(3):
         for i in range(nl):
@@ -557,7 +561,7 @@ class ComputedTorqueController:
         self.tol_residual = positive("controller.tol_residual", tol_residual)
         self.tol_step = positive("controller.tol_step", tol_step)
         self.max_iterations = positive_int("controller.max_iterations", max_iterations)
-        self._k = controller_kernels(model.kernels, model.controlled, model.n)
+        self._k = controller_kernels(model.kernels, model.controlled, model.n, model.m)
         self._p = np.ascontiguousarray(model.params, dtype=np.float64)
         self._minv = np.ascontiguousarray(model.mass_inv)
         n, l, m = model.n, model.l, model.m

@@ -39,21 +39,27 @@ phi_f = phi_q_f = gamma_f = gen_force_f = input_matrix_f = None
 
 _KERNEL_NAMES = ("accel_into", "accel", "step", "step_batch", "project", "residuals")
 
-_CACHE: dict[int, PlantKernels] = {}
+_CACHE: dict[tuple, PlantKernels] = {}
+N = M = L = 0  # sizes, bound per model by plant_kernels()
 
 
-def plant_kernels(k: ModelKernels) -> PlantKernels:
-    """The plant kernels compiled for the model functions ``k`` (once per model kind)."""
-    key = id(k)
+def plant_kernels(k: ModelKernels, n: int, m: int, l: int) -> PlantKernels:  # noqa: E741
+    """The plant kernels compiled for the model functions ``k`` of a model with n coordinates, m
+    constraints and l inputs (once per model kind). The sizes are compile-time constants of the
+    kernels: their small loops unroll."""
+    key = (id(k), n, m, l)
     if key not in _CACHE:
         bindings = {
+            "N": n,
+            "M": m,
+            "L": l,
             "phi_f": k.phi,
             "phi_q_f": k.phi_q,
             "gamma_f": k.gamma,
             "gen_force_f": k.gen_force,
             "input_matrix_f": k.input_matrix,
         }
-        tag = source_tag(sys.modules[__name__], _linalg, *bindings.values())
+        tag = source_tag(sys.modules[__name__], _linalg, *list(bindings.values())[3:], repr((n, m, l)))
         fns = specialize(
             sys.modules[__name__],
             _KERNEL_NAMES,
@@ -77,9 +83,9 @@ def accel(q, v, u, p, minv, alpha, beta, ws, wm, iws, qdd, lam):
 
     ``ws``: float scratch (>= 2n + 3m,), ``wm``: matrix scratch (4, d, d), ``iws``: int (m,).
     """
-    n = q.shape[0]
-    m = lam.shape[0]
-    l = u.shape[0]  # noqa: E741
+    n = N
+    m = M
+    l = L  # noqa: E741
     force, o = take(ws, 0, n)
     minv_f, o = take(ws, o, n)
     rhs, o = take(ws, o, m)
@@ -99,9 +105,9 @@ def accel_into(
 ):
     """:func:`accel` with its scratch arrays given one by one, so that a caller evaluating it
     many times creates the views once (each view costs numba two reference-count calls)."""
-    n = q.shape[0]
-    m = lam.shape[0]
-    l = u.shape[0]  # noqa: E741
+    n = N
+    m = M
+    l = L  # noqa: E741
     gen_force_f(q, v, p, force)
     input_matrix_f(q, p, hm)
     for i in range(n):  # force += H u
@@ -132,9 +138,9 @@ def step(q, v, u, umax, applied, p, minv, alpha, beta, dt, nsub, ws, wm, iws):
 
     ``ws``, ``wm``: float scratch of the shapes :func:`workspace_shapes` gives; ``iws``: int (m,).
     """
-    n = q.shape[0]
-    m = iws.shape[0]
-    l = u.shape[0]  # noqa: E741
+    n = N
+    m = M
+    l = L  # noqa: E741
     q2, o = take(ws, 0, n)
     v2, o = take(ws, o, n)
     q3, o = take(ws, o, n)
@@ -286,8 +292,8 @@ def step_batch(qs, vs, us, umax, applied, saturated, ps, minvs, alpha, beta, dt,
 def project(q, v, p, minv, tol, max_iter, ws, wm, iws):
     """Project (q, v) in place onto φ(q) = 0, Φ_q q̇ = 0 along the M-metric (smallest
     kinetic-energy change). Returns the number of position iterations, or −1 on failure."""
-    n = q.shape[0]
-    m = iws.shape[0]
+    n = N
+    m = M
     ph, o = take(ws, 0, m)
     dq, o = take(ws, o, n)
     jac, s = take2(wm, 0, m, n)
@@ -328,8 +334,8 @@ def residuals(q, v, p, ws, wm, iws):
     """Constraint residuals as distances: (max_i |φ_i| / |∇φ_i| [m], max_i |Φ_q,i q̇| / |∇φ_i|
     [m/s]) — to first order, how far q is from the constraint manifold and how fast it moves
     off it, whatever the scaling of φ."""
-    n = q.shape[0]
-    m = iws.shape[0]
+    n = N
+    m = M
     ph, o = take(ws, 0, m)
     jac, s = take2(wm, 0, m, n)
     phi_f(q, p, ph)
@@ -391,7 +397,7 @@ class Plant:
         self.beta = non_negative("plant.beta", beta)
         self.force_limit = check_force_limit(force_limit, model.l, "plant.force_limit")
         self.substeps = positive_int("plant.substeps", substeps)
-        self._k = plant_kernels(model.kernels)
+        self._k = plant_kernels(model.kernels, model.n, model.m, model.l)
         self._p = np.ascontiguousarray(model.params, dtype=np.float64)
         self._minv = np.ascontiguousarray(model.mass_inv)
         self._q = np.zeros(model.n)

@@ -35,7 +35,7 @@ class ComputedTorquePolicy:
         self.slices = base.obs_slices
         model = opts.nominal
         self.model = model
-        self._k = controller_kernels(model.kernels, model.controlled, model.n)
+        self._k = controller_kernels(model.kernels, model.controlled, model.n, model.m)
         n, m, l = model.n, model.m, model.l  # noqa: E741
         self.n, self.l = n, l
         self.nw, self.nu = n + m, n - l

@@ -347,8 +347,8 @@ class SimBatch:
         n, m, l = nom.n, nom.m, nom.l  # noqa: E741
         self.n, self.m, self.l = n, m, l
         self.d = len(nom.derived_names)
-        self.pk = plant_kernels(pm.kernels)
-        self.ck = controller_kernels(nom.kernels, nom.controlled, n)
+        self.pk = plant_kernels(pm.kernels, n, m, l)
+        self.ck = controller_kernels(nom.kernels, nom.controlled, n, m)
         self.ek = K.env_kernels(nom.kernels, self.pk, self.ck, nom.controlled)
         B = num
         f = np.zeros
@@ -358,10 +358,13 @@ class SimBatch:
         # Scratch of the plant and controller kernels: one slot per chunk of the parallel step
         # (see step_all), not one per env, so that a batch's working set stays in cache.
         S = self.scratch_slots = min(B, self.CHUNKS_PER_THREAD * numba.config.NUMBA_NUM_THREADS)
+        # Each slot padded by a cache line or more, so that threads never write to one line.
         pws, pwm = plant_ws_shapes(n, m, l)
-        self.pws, self.pwm, self.piws = f((S,) + pws), f((S,) + pwm), f((S, m), dtype=np.int64)
+        self.pws, self.pwm = f((S, pws[0] + 16)), f((S, pwm[0] + 1) + pwm[1:])
+        self.piws = f((S, m + 16), dtype=np.int64)
         cws, cwm = ctrl_ws_shapes(n, m, l)
-        self.cws, self.cwm, self.ciws = f((S,) + cws), f((S,) + cwm), f((S, n + m), dtype=np.int64)
+        self.cws, self.cwm = f((S, cws[0] + 16)), f((S, cwm[0] + 1) + cwm[1:])
+        self.ciws = f((S, n + m + 16), dtype=np.int64)
         self.w, self.qu_prev, self.yu_prev = f((B, n + m)), f((B, n - l)), f((B, n - l))
         self.qdes, self.ydes, self.stats = f((B, n)), f((B, n)), f((B, 5))
         self.pn = np.ascontiguousarray(nom.params)
@@ -399,8 +402,8 @@ class SimBatch:
         # ids change across pickling: re-key the table slots by the unpickled entries
         self.slot_of = {id(e): (s, e) for s, e in self.slot_of.values()}
         nom, pm = self.opts.nominal, self.opts.plant_model
-        self.pk = plant_kernels(pm.kernels)
-        self.ck = controller_kernels(nom.kernels, nom.controlled, nom.n)
+        self.pk = plant_kernels(pm.kernels, pm.n, pm.m, pm.l)
+        self.ck = controller_kernels(nom.kernels, nom.controlled, nom.n, nom.m)
         self.ek = K.env_kernels(nom.kernels, self.pk, self.ck, nom.controlled)
 
     # ------------------------------------------------------------------ tables in one array
