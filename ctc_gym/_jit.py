@@ -37,6 +37,7 @@ def _file_digest(path: str) -> str:
 def source_tag(*objects: Any) -> str:
     """A short hash of the source files that define ``objects`` (functions, dispatchers, modules)."""
     h = hashlib.sha256()
+    h.update(_file_digest(__file__).encode())  # how the kernels are compiled is part of them
     for obj in objects:
         target = getattr(obj, "py_func", obj)
         if isinstance(target, str):
@@ -62,8 +63,10 @@ def _private_copy(disp: Dispatcher, tag: str, memo: dict[int, Dispatcher]) -> Di
         fn = types.FunctionType(py.__code__, env, py.__name__, py.__defaults__)
         fn.__qualname__ = f"{py.__qualname__}__nonrt_{tag}"
         fn.__module__ = py.__module__
-        inline = disp.targetoptions.get("inline", "never")
-        copy = njit(cache=True, _nrt=False, inline=inline)(fn)
+        # Inlined into the kernels: a call passes every array as an exploded struct, which for
+        # these small helpers (model functions, 3x3 linear algebra) costs more than their
+        # arithmetic; inlined, their loops also see the kernels' constant sizes and unroll.
+        copy = njit(cache=True, _nrt=False, inline="always")(fn)
         memo[key] = copy
         for name, val in list(env.items()):
             if _is_dispatcher(val):
@@ -88,7 +91,8 @@ def specialize(
     runtime (``_nrt=False``): with it, every array passed to a helper costs two out-of-line
     atomic reference-count calls, which made up most of a plant step. The numba functions they
     call (model kernels, ``ctc_gym._linalg``) are compiled as private copies under the same
-    flags, so they never share compiled code with the copies that Python calls. Only the
+    flags and inlined into their callers, so they never share compiled code with the copies that
+    Python calls. Only the
     ``parallel`` kernels (batch loops over ``prange``) keep the runtime, which numba's threading
     layer needs.
     """
