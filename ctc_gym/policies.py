@@ -20,8 +20,8 @@ class ComputedTorquePolicy:
 
     ``predict(observation, state=None, episode_start=None, deterministic=True)`` accepts one
     observation (obs_dim,) or a batch (B, obs_dim) and returns ``(action, state)``. The
-    controller's memory (its previous desired state and Newton warm start) travels in ``state``,
-    an array (B, S); rows with ``episode_start`` (or every row when ``state`` is None) restart
+    controller's memory (its previous desired state, its last three Newton solutions) travels in
+    ``state``, an array (B, S); rows with ``episode_start`` (or every row when ``state`` is None) restart
     from the measurement in the observation, exactly as the residual env's internal controller
     does, so the actions equal that controller's force to rounding.
     """
@@ -39,7 +39,7 @@ class ComputedTorquePolicy:
         n, m, l = model.n, model.m, model.l  # noqa: E741
         self.n, self.l = n, l
         self.nw, self.nu = n + m, n - l
-        self.state_size = self.nw + 2 * self.nu
+        self.state_size = 3 * self.nw + 1 + 2 * self.nu  # [w, w₁, w₂, flag, q_u,prev, y_u,prev]
         ws, wm = ctrl_ws_shapes(n, m, l)
         self._ws, self._wm = np.zeros(ws), np.zeros(wm)
         self._iws = np.zeros(n + m, dtype=np.int64)
@@ -86,12 +86,14 @@ class ComputedTorquePolicy:
             yc = np.ascontiguousarray(obs[b, sl["desired"]].reshape(3, self.l))
             row = state[b]
             w = row[: self.nw]
-            qu_prev = row[self.nw : self.nw + self.nu]
-            yu_prev = row[self.nw + self.nu :]
+            w_prev = row[self.nw : 3 * self.nw + 1]
+            qu_prev = row[3 * self.nw + 1 : 3 * self.nw + 1 + self.nu]
+            yu_prev = row[3 * self.nw + 1 + self.nu :]
             if starts[b]:
-                self._k.reset(w, qu_prev, yu_prev, q, v, opts.h)
+                self._k.reset(w, w_prev, qu_prev, yu_prev, q, v, opts.h)
             self._k.step(
                 w,
+                w_prev,
                 qu_prev,
                 yu_prev,
                 yc,

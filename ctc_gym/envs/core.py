@@ -365,7 +365,8 @@ class SimBatch:
         cws, cwm = ctrl_ws_shapes(n, m, l)
         self.cws, self.cwm = f((S, cws[0] + 16)), f((S, cwm[0] + 1) + cwm[1:])
         self.ciws = f((S, n + m + 16), dtype=np.int64)
-        self.w, self.qu_prev, self.yu_prev = f((B, n + m)), f((B, n - l)), f((B, n - l))
+        self.w, self.w_prev = f((B, n + m)), f((B, 2 * (n + m) + 1))  # see controller.step
+        self.qu_prev, self.yu_prev = f((B, n - l)), f((B, n - l))
         self.qdes, self.ydes, self.stats = f((B, n)), f((B, n)), f((B, 5))
         self.pn = np.ascontiguousarray(nom.params)
         self.minvn = np.ascontiguousarray(nom.mass_inv)
@@ -460,7 +461,7 @@ class SimBatch:
         )[0]
         mq = self.q[b] + (self.noise[b, 0, : self.n] if self.noise_on else 0.0)
         mv = self.v[b] + (self.noise[b, 0, self.n :] if self.noise_on else 0.0)
-        self.ck.reset(self.w[b], self.qu_prev[b], self.yu_prev[b], mq, mv, opts.h)
+        self.ck.reset(self.w[b], self.w_prev[b], self.qu_prev[b], self.yu_prev[b], mq, mv, opts.h)
         self.stats[b] = 0.0
         ok = self.ek.observe_one(
             b,
@@ -478,6 +479,7 @@ class SimBatch:
             opts.steps,
             opts.preview_offsets,
             self.w,
+            self.w_prev,
             self.qu_prev,
             self.yu_prev,
             self.qdes,
@@ -535,6 +537,7 @@ class SimBatch:
             o.steps,
             o.preview_offsets,
             self.w,
+            self.w_prev,
             self.qu_prev,
             self.yu_prev,
             self.qdes,
