@@ -1,8 +1,9 @@
 algo: ppo
 env_kwargs: null
+hp: null
 no_progress: true
-out: runs/ppo_paper_s0
-resume: false
+out: /tmp/ray/session_2026-12-13_01-21-46_701771_8133/artifacts/2026-12-13_01-10-33/tune/driver_artifacts/ppo_paper_s3_fedfa_00003/run
+resume: true
 scenario: paper
-seed: 0
+seed: 3
 timesteps: 1000000

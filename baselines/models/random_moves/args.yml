@@ -1,8 +1,9 @@
 algo: ppo
 env_kwargs: null
+hp: null
 no_progress: true
-out: runs/ppo_random_moves_s0
+out: /tmp/ray/session_2026-12-13_01-21-46_701771_8133/artifacts/2026-12-13_01-10-33/tune/driver_artifacts/ppo_random_moves_s1_fedfa_00006/run
 resume: false
 scenario: random_moves
-seed: 0
+seed: 1
 timesteps: 1000000
