@@ -420,6 +420,18 @@ def run_sweep(spec: dict[str, Any], out: Path, address: str | None = None, resum
     if not resume and exp.exists():
         raise UsageError(f"{exp} exists: pass --resume to continue that sweep, or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
+    if resume and (out / "sweep.yml").is_file():
+        before = yaml.safe_load((out / "sweep.yml").read_text()) or {}
+        changed = sorted(
+            k
+            for k in set(spec) | set(before)
+            if k != "max_concurrent_trials" and spec.get(k) != before.get(k)
+        )
+        if changed:
+            raise UsageError(
+                f"--resume: the config differs from the sweep in {out} (sweep.yml) in {', '.join(changed)}; "
+                "resume with the config it was started with"
+            )
     atomic_write_text(out / "sweep.yml", yaml.safe_dump(spec, sort_keys=False))
     _init_ray(address)
     trainable = tune.with_resources(run_trial, spec["resources"])

@@ -208,6 +208,16 @@ def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
     assert [t["seed"] for t in first] == [0]
     stamp = (Path(first[0]["model"]) / "best_model.zip").stat().st_mtime_ns
 
+    other = tmp_path / "other"
+    other.mkdir()
+    p = _sweep(
+        "--config",
+        str(_config(other, seeds=[0, 1, 2, 3], max_concurrent_trials=1)),
+        "--out",
+        str(out),
+        "--resume",
+    )
+    assert p.returncode == 2 and "differs" in p.stderr and "seeds" in p.stderr, p.stderr[-2000:]
     p = _sweep("--config", str(cfg), "--out", str(out), "--resume")
     assert p.returncode == 0, p.stderr[-3000:]
     trials = _trials(out)
