@@ -108,7 +108,8 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         sim.step_all(active)
         for i in np.flatnonzero(self._autoreset):
             sim.reset_env(int(i), self._rngs[i], None)
-        rewards = np.where(active, sim.rew.sum(axis=1), 0.0)
+        rew = sim.rew
+        rewards = np.where(active, rew[:, 0] + rew[:, 1] + rew[:, 2], 0.0)  # as the single env sums
         terminated = (sim.term != 0) & active
         truncated = (sim.kstep >= self._limit) & ~terminated & active
         infos = self._infos(active)
