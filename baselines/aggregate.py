@@ -13,6 +13,7 @@ Needs the ``sweep`` extra (``pip install -e ".[sweep]"``); nothing in ``ctc_gym`
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -46,8 +47,10 @@ def iqm_with_ci(
     from rliable import metrics
 
     _check_scores(scores)
-    with warnings.catch_warnings():  # arch deprecates RandomState, which rliable passes on
-        warnings.simplefilter("ignore", FutureWarning)
+    # rliable's StratifiedBootstrap draws its indices from numpy's *global* generator whatever
+    # random_state says, so the seed is set there (and the caller's global state restored).
+    with _global_seed(seed), warnings.catch_warnings():
+        warnings.simplefilter("ignore", FutureWarning)  # arch deprecates RandomState
         point, ci = rly.get_interval_estimates(
             {k: np.asarray(v, dtype=np.float64) for k, v in scores.items()},
             lambda x: np.array([metrics.aggregate_iqm(x)]),
@@ -71,13 +74,23 @@ def profiles(
     from rliable import library as rly
 
     _check_scores(scores)
-    np.random.seed(seed)  # create_performance_profile takes no random state; it uses the global one
-    return rly.create_performance_profile(
-        {k: np.asarray(v, dtype=np.float64) for k, v in scores.items()},
-        taus,
-        custom_profile_func=at_most_profile,
-        reps=reps,
-    )
+    with _global_seed(seed):  # the bootstrap draws from numpy's global generator (see above)
+        return rly.create_performance_profile(
+            {k: np.asarray(v, dtype=np.float64) for k, v in scores.items()},
+            taus,
+            custom_profile_func=at_most_profile,
+            reps=reps,
+        )
+
+
+@contextlib.contextmanager
+def _global_seed(seed: int):
+    state = np.random.get_state()
+    np.random.seed(seed)
+    try:
+        yield
+    finally:
+        np.random.set_state(state)
 
 
 def _check_scores(scores: dict[str, np.ndarray]) -> None:
@@ -120,7 +133,10 @@ def summarize_trials(
         ts = sorted(ts, key=lambda t: t["seed"])
         sc = np.array([t["metrics"][PRIMARY] for t in ts])
         est = iqm_with_ci({"x": sc[:, None]}, reps=reps, seed=seed)["x"]
-        pick = min(ts, key=lambda t: t["best_validation_score"])
+        # the lowest validation score; a trial that never validated (None) comes last
+        pick = min(
+            ts, key=lambda t: (t.get("best_validation_score") is None, t.get("best_validation_score") or 0.0)
+        )
         ref = reference.get(scen)
         rows.append(
             {

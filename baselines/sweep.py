@@ -63,6 +63,9 @@ _TOP_KEYS = {
     "inject_failure",
 }
 _SPACES = ("grid", "choice", "uniform", "loguniform", "randint")
+#: Environment arguments a sweep may vary: they change the agent's task but not the reference
+#: controller's episode, so the ctc score of the bare scenario stays the right yardstick.
+_AGENT_ENV_KWARGS = {"residual_scale", "reward_weights", "preview_steps", "preview_dt"}
 #: Ray's runtime environment ships the project without what trials do not need.
 _EXCLUDES = [".git/", "runs/", "results/", "docs/", "baselines/models/", "**/__pycache__/", "*.png"]
 
@@ -153,10 +156,26 @@ def load_sweep(path: str | os.PathLike) -> dict[str, Any]:
     if not isinstance(env_kwargs, dict):
         raise _err("env_kwargs", "a mapping of environment arguments to values or search spaces")
     for key, val in env_kwargs.items():
+        if key not in _AGENT_ENV_KWARGS:  # the controller's reference runs on the bare scenario
+            raise _err(
+                f"env_kwargs.{key}",
+                "only arguments that leave the controller's episode unchanged may be swept: "
+                + ", ".join(sorted(_AGENT_ENV_KWARGS))
+                + " (make a scenario for anything else)",
+            )
         _check_space(f"env_kwargs.{key}", val)
     spec["env_kwargs"] = env_kwargs
 
     spec["num_samples"] = _int(raw, "num_samples", 1, 1)
+    drawn = [
+        v
+        for v in list(hp.values()) + list(env_kwargs.values())
+        if isinstance(v, dict) and len(v) == 1 and next(iter(v)) in _SPACES and next(iter(v)) != "grid"
+    ]
+    if spec["num_samples"] > 1 and not drawn:
+        raise _err(
+            "num_samples", "> 1 repeats identical trials unless a value is drawn (choice, uniform, ...)"
+        )
     ev = raw.get("evaluation") or {}
     if not isinstance(ev, dict) or set(ev) - {"seed", "episodes"}:
         raise _err("evaluation", f"a mapping with 'seed' and 'episodes'; got {ev!r}")
@@ -249,7 +268,7 @@ def variant_label(spec: dict[str, Any], config: dict[str, Any]) -> str:
         for key, val in spec[group].items():
             if isinstance(val, dict) and len(val) == 1 and next(iter(val)) in _SPACES:
                 v = config[short][key]
-                parts.append(f"{key}={v:.3g}" if isinstance(v, float) else f"{key}={v}")
+                parts.append(f"{key}={v:.6g}" if isinstance(v, float) else f"{key}={v}")
     return ", ".join(parts)
 
 
@@ -258,6 +277,7 @@ def variant_label(spec: dict[str, Any], config: dict[str, Any]) -> str:
 
 _RUN_FILES = (
     "attempts.txt",
+    "final.json",
     "config.yml",
     "args.yml",
     "command.txt",
@@ -318,6 +338,14 @@ def run_trial(config: dict[str, Any]) -> None:
         with ckpt.as_directory() as d:
             shutil.copytree(d, run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
+    if (run_dir / "final.json").is_file():  # restarted after its last report: nothing left to do
+        with tempfile.TemporaryDirectory() as tmp:
+            _pack(run_dir, Path(tmp), None)
+            tune.report(
+                json.loads((run_dir / "final.json").read_text()),
+                checkpoint=tune.Checkpoint.from_directory(tmp),
+            )
+        return
     # The attempt history travels in the checkpoints (a restored sweep may run in a new folder).
     attempts_file = run_dir / "attempts.txt"
     old = attempts_file.read_text() if attempts_file.is_file() else ""
@@ -350,6 +378,9 @@ def run_trial(config: dict[str, Any]) -> None:
         with tempfile.TemporaryDirectory() as tmp:
             _pack(run_dir, Path(tmp), event["checkpoint"])
             tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(tmp))
+        for old in (run_dir / "checkpoints").glob("*_*"):  # Tune keeps its own copies
+            if not old.stem.endswith(f"_{event['checkpoint']}"):
+                old.unlink(missing_ok=True)
         if config.get("inject_failure") and attempt == 1:
             raise InjectedFailureError(f"injected failure after checkpoint {event['checkpoint']}")
 
@@ -372,9 +403,11 @@ def run_trial(config: dict[str, Any]) -> None:
         "held_out": {name: m["mean"] for name, m in rows[0]["metrics"].items()},  # evaluate's names
         "code": str(Path(ctc_gym.__file__).resolve().parents[1]),  # where the worker got the project
     }
+    atomic_write_text(run_dir / "final.json", json.dumps(final) + "\n")
     with tempfile.TemporaryDirectory() as tmp:
         _pack(run_dir, Path(tmp), None)
         tune.report(final, checkpoint=tune.Checkpoint.from_directory(tmp))
+    shutil.rmtree(run_dir / "checkpoints", ignore_errors=True)  # Tune holds what is kept
 
 
 # --------------------------------------------------------------------------------------------
@@ -412,6 +445,7 @@ def run_sweep(spec: dict[str, Any], out: Path, address: str | None = None, resum
     number of trials that did not finish (0 = complete)."""
     import ray
     from ray import tune
+    from ray.tune.search.basic_variant import BasicVariantGenerator
 
     out = out.resolve()
     exp = out / "tune"
@@ -420,18 +454,8 @@ def run_sweep(spec: dict[str, Any], out: Path, address: str | None = None, resum
     if not resume and exp.exists():
         raise UsageError(f"{exp} exists: pass --resume to continue that sweep, or choose another --out")
     out.mkdir(parents=True, exist_ok=True)
-    if resume and (out / "sweep.yml").is_file():
-        before = yaml.safe_load((out / "sweep.yml").read_text()) or {}
-        changed = sorted(
-            k
-            for k in set(spec) | set(before)
-            if k != "max_concurrent_trials" and spec.get(k) != before.get(k)
-        )
-        if changed:
-            raise UsageError(
-                f"--resume: the config differs from the sweep in {out} (sweep.yml) in {', '.join(changed)}; "
-                "resume with the config it was started with"
-            )
+    if resume:
+        _check_same_spec(spec, out, "--resume")
     atomic_write_text(out / "sweep.yml", yaml.safe_dump(spec, sort_keys=False))
     _init_ray(address)
     trainable = tune.with_resources(run_trial, spec["resources"])
@@ -444,6 +468,8 @@ def run_sweep(spec: dict[str, Any], out: Path, address: str | None = None, resum
                 trainable,
                 param_space=param_space(spec),
                 tune_config=tune.TuneConfig(
+                    # one draw of the random values per sample, shared by all its seeds and cells
+                    search_alg=BasicVariantGenerator(constant_grid_search=True, random_state=0),
                     num_samples=spec["num_samples"],
                     max_concurrent_trials=spec["max_concurrent_trials"] or None,
                     trial_dirname_creator=_trial_dirname,
@@ -467,6 +493,20 @@ def run_sweep(spec: dict[str, Any], out: Path, address: str | None = None, resum
     return unfinished
 
 
+def _check_same_spec(spec: dict[str, Any], out: Path, flag: str) -> None:
+    """Refuse to continue or summarise a sweep with another config than it was started with."""
+    path = out / "sweep.yml"
+    if not path.is_file():
+        return
+    before = yaml.safe_load(path.read_text()) or {}
+    changed = sorted(k for k in set(spec) | set(before) if spec.get(k) != before.get(k))
+    if changed:
+        raise UsageError(
+            f"{flag}: the config differs from the sweep in {out} (sweep.yml) in {', '.join(changed)}; "
+            "use the config it was started with"
+        )
+
+
 def summarize_only(spec: dict[str, Any], out: Path) -> int:
     """Export and summarise the finished trials of the sweep in ``out`` without running any (also
     while the sweep itself is still running elsewhere). Returns the number of unfinished trials."""
@@ -475,6 +515,7 @@ def summarize_only(spec: dict[str, Any], out: Path) -> int:
     exp = out.resolve() / "tune"
     if not tune.Tuner.can_restore(str(exp)):
         raise UsageError(f"--summarize: no sweep in {exp}")
+    _check_same_spec(spec, out.resolve(), "--summarize")
     grid = tune.Tuner.restore(str(exp), run_trial).get_results()
     trials, unfinished = collect(spec, grid, out.resolve())
     write_summary(spec, trials, out.resolve())
@@ -493,14 +534,17 @@ def collect(spec: dict[str, Any], grid, out: Path) -> tuple[list[dict[str, Any]]
         name = Path(res.path).name
         dest = out / "trials" / name
         if not (dest / "best_model.zip").is_file():
-            tmp = out / "trials" / f".{name}.partial"
+            tmp = out / "trials" / f".{name}.{os.getpid()}.partial"  # --summarize may run alongside
             if tmp.exists():
                 shutil.rmtree(tmp)
             with res.checkpoint.as_directory() as d:
                 shutil.copytree(d, tmp)
-            if dest.exists():
-                shutil.rmtree(dest)
-            os.replace(tmp, dest)
+            try:
+                if dest.exists():
+                    shutil.rmtree(dest)
+                os.replace(tmp, dest)
+            except OSError:  # another process exported the same trial just now
+                shutil.rmtree(tmp, ignore_errors=True)
         attempts = dest / "attempts.txt"
         trials.append(
             {
@@ -515,7 +559,7 @@ def collect(spec: dict[str, Any], grid, out: Path) -> tuple[list[dict[str, Any]]
                 "resumed_from": m.get("resumed_from", 0),
                 "train_seconds": m.get("train_seconds"),
                 "trial_seconds": m.get("time_total_s"),
-                "best_validation_score": m[f"best_validation_{PRIMARY}"],
+                "best_validation_score": _finite_or_none(m.get(f"best_validation_{PRIMARY}")),
                 "metrics": dict(m["held_out"]),
                 "model": str(dest),
                 "code": m.get("code"),
@@ -523,6 +567,11 @@ def collect(spec: dict[str, Any], grid, out: Path) -> tuple[list[dict[str, Any]]
         )
     trials.sort(key=lambda t: (t["scenario"], t["algo"], t["variant"], t["seed"]))
     return trials, unfinished
+
+
+def _finite_or_none(x: Any) -> float | None:
+    """JSON has no infinity: a trial that never validated has no validation score (None)."""
+    return float(x) if x is not None and math.isfinite(x) else None
 
 
 def reference_scores(spec: dict[str, Any], out: Path) -> dict[str, float]:
@@ -596,6 +645,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         spec = load_sweep(args.config)
         if args.max_concurrent is not None:
+            if args.resume or args.summarize:
+                raise UsageError("--max-concurrent applies to a new sweep only (Tune keeps a resumed one's)")
             if args.max_concurrent < 0:
                 raise UsageError(f"--max-concurrent must be >= 0; got {args.max_concurrent}")
             spec["max_concurrent_trials"] = args.max_concurrent

@@ -64,6 +64,8 @@ def _sweep(*args: str, timeout: float = 600) -> subprocess.CompletedProcess:
         ({"evaluation": {"seed": 5}}, "evaluation.seed"),
         ({"resources": {"cpu": -1}}, "resources.cpu"),
         ({"max_failures": -1}, "max_failures"),
+        ({"env_kwargs": {"force_limit": 0.3}}, "env_kwargs.force_limit"),
+        ({"num_samples": 3}, "num_samples"),
     ],
 )
 def test_bad_sweep_config_names_the_field(tmp_path, changes, needle):
@@ -76,6 +78,11 @@ def test_shipped_sweep_config_is_valid_with_five_seeds():
     assert len(spec["seeds"]) >= 5
     shipped = sorted(p.name for p in (ROOT / "baselines" / "models").iterdir() if p.is_dir())
     assert set(shipped) <= set(spec["scenarios"])
+
+
+def test_max_concurrent_is_refused_on_resume(tmp_path):
+    p = _sweep("--config", str(TINY), "--out", str(tmp_path / "out"), "--resume", "--max-concurrent", "1")
+    assert p.returncode == 2 and "--max-concurrent" in p.stderr, p.stderr
 
 
 def test_sweep_cli_bad_config_exits_with_one_line(tmp_path):
@@ -104,6 +111,19 @@ def test_iqm_known_answer_and_equal_to_rliable():
     # identical runs: nothing to resample, the interval collapses onto the point
     iqm, lo, hi = iqm_with_ci({"b": np.full((5, 2), 2.5)}, reps=500)["b"]
     assert iqm == lo == hi == 2.5
+
+
+def test_bootstrap_follows_its_seed_not_the_global_state():
+    # rliable draws from numpy's global generator; our seed must decide the interval anyway
+    x = np.random.default_rng(1).normal(size=(7, 2))
+    a = iqm_with_ci({"x": x}, reps=3000, seed=4)["x"]
+    np.random.seed(123)
+    np.random.rand(10)
+    state = np.random.get_state()
+    b = iqm_with_ci({"x": x}, reps=3000, seed=4)["x"]
+    c = iqm_with_ci({"x": x}, reps=3000, seed=5)["x"]
+    assert a == b and a[1:] != c[1:] and a[0] == c[0]
+    assert np.array_equal(np.random.get_state()[1], state[1])  # the caller's global state is restored
 
 
 def test_bootstrap_is_stratified_by_task():
@@ -197,16 +217,21 @@ def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
         text=True,
     )
     deadline = time.time() + 300
-    while time.time() < deadline and len(list((out / "tune").glob("ppo_paper_s*"))) < 2:
-        time.sleep(0.2)  # one trial at a time: the second trial's folder means the first finished
+
+    def started() -> list[str]:  # results logged so far, one text per trial
+        return [r.read_text() for r in (out / "tune").glob("ppo_paper_s*/result.json") if r.stat().st_size]
+
+    # One trial at a time: once a second trial has reported, the first has finished.
+    while time.time() < deadline and not (len(started()) >= 2 and any('"held_out"' in r for r in started())):
+        time.sleep(0.2)
     assert proc.poll() is None, "the sweep ended before it could be interrupted"
     os.kill(proc.pid, signal.SIGINT)
     log, _ = proc.communicate(timeout=300)
     assert proc.returncode == 1, log[-3000:]
     assert "continue with --resume" in log
-    first = _trials(out)
-    assert [t["seed"] for t in first] == [0]
-    stamp = (Path(first[0]["model"]) / "best_model.zip").stat().st_mtime_ns
+    first = _trials(out)  # seed 0, and seed 1 if it finished during the graceful stop
+    assert 1 <= len(first) < 3 and first[0]["seed"] == 0, [t["seed"] for t in first]
+    stamps = [(Path(t["model"]) / "best_model.zip").stat().st_mtime_ns for t in first]
 
     other = tmp_path / "other"
     other.mkdir()
@@ -223,9 +248,10 @@ def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
     trials = _trials(out)
     assert [t["seed"] for t in trials] == [0, 1, 2]
     assert all(t["timesteps"] == 512 for t in trials)
-    assert trials[0]["attempts"] == 1  # the finished trial did not run again
-    assert trials[0]["metrics"] == first[0]["metrics"]
-    assert (Path(trials[0]["model"]) / "best_model.zip").stat().st_mtime_ns == stamp
+    for before, stamp, after in zip(first, stamps, trials):  # finished trials did not run again
+        assert after["name"] == before["name"] and after["attempts"] == 1
+        assert after["metrics"] == before["metrics"]
+        assert (Path(after["model"]) / "best_model.zip").stat().st_mtime_ns == stamp
     assert len(json.loads((out / "timing.json").read_text())) == 2
 
 

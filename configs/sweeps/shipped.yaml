@@ -16,6 +16,8 @@ timesteps:
 # Every hyper-parameter comes from configs/train/ppo.yaml (incl. the per-scenario residual_scale).
 # A search would go here, e.g.  learning_rate: {loguniform: [1.0e-4, 1.0e-3]}  or  {grid: [...]}.
 hyperparams: {}
+# env_kwargs may sweep only what leaves the controller's episode unchanged (residual_scale,
+# reward_weights, preview_steps, preview_dt): the ctc yardstick runs on the bare scenario.
 env_kwargs: {}
 num_samples: 1
 evaluation: {seed: 100000, episodes: 3}
