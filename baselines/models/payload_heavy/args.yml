@@ -1,7 +1,9 @@
 algo: ppo
+env_kwargs: null
+hp: null
 no_progress: true
-out: runs/ppo_payload_heavy_s0
-resume: true
+out: /tmp/ray/session_2026-12-13_01-21-46_701771_8133/artifacts/2026-12-13_01-10-33/tune/driver_artifacts/ppo_payload_heavy_s1_fedfa_00011/run
+resume: false
 scenario: payload_heavy
-seed: 0
+seed: 1
 timesteps: 2000000
