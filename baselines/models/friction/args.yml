@@ -1,7 +1,9 @@
 algo: ppo
+env_kwargs: null
+hp: null
 no_progress: true
-out: runs/ppo_friction_s0
-resume: true
+out: /tmp/ray/session_2026-12-13_01-21-46_701771_8133/artifacts/2026-12-13_01-10-33/tune/driver_artifacts/ppo_friction_s0_fedfa_00015/run
+resume: false
 scenario: friction
 seed: 0
 timesteps: 2000000
