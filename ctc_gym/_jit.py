@@ -92,9 +92,8 @@ def specialize(
     atomic reference-count calls, which made up most of a plant step. The numba functions they
     call (model kernels, ``ctc_gym._linalg``) are compiled as private copies under the same
     flags and inlined into their callers, so they never share compiled code with the copies that
-    Python calls. Only the
-    ``parallel`` kernels (batch loops over ``prange``) keep the runtime, which numba's threading
-    layer needs.
+    Python calls. Only the ``parallel`` kernels (batch loops over ``prange``) keep the runtime,
+    which numba's threading layer needs.
     """
     names = list(names)
     parallel = set(parallel)

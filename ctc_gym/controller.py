@@ -130,6 +130,12 @@ def controller_kernels(k: ModelKernels, controlled: tuple[int, ...], n: int, m: 
     return _CACHE[key]
 
 
+def history_size(n: int, m: int) -> int:
+    """Length of the warm-start memory ``w_prev`` of :func:`step`: the two solutions before the
+    last (n + m each) and the choice of guess."""
+    return 2 * (n + m) + 1
+
+
 def workspace_shapes(n: int, m: int, l: int) -> tuple[tuple[int], tuple[int, int, int]]:  # noqa: E741
     """Shapes of the vector and matrix workspaces :func:`step` needs for a model (n, m, l)."""
     nw = n + m
@@ -379,12 +385,12 @@ def step(
     """One control step, in place: Newton on the reduced system, warm-started from the quadratic
     extrapolation 3 w − 3 w₁ + w₂ of the last three solutions, or from the last solution w if
     that was the better guess at the last step (``w_prev`` (2(n + m) + 1,) = [w₁, w₂, flag]:
-    the two solutions before w and the choice; after :func:`reset` w₁ = w₂ = w).
+    the two solutions before w and the choice (:func:`history_size`); after :func:`reset`
+    w₁ = w₂ = w).
 
     Updates w = [y_u, u, λ], w_prev and the stored previous desired state (qu_prev, yu_prev),
-    writes the
-    full desired state (qdes, ydes) and the statistics vector (the condition number only if
-    ``want_cond``: it costs n + m triangular solves per iteration). ``ws``, ``wm``: float scratch
+    writes the full desired state (qdes, ydes) and the statistics vector (the condition number
+    only if ``want_cond``: it costs n + m triangular solves per iteration). ``ws``, ``wm``: float scratch
     of the shapes :func:`workspace_shapes` gives; ``iws``: int scratch (n + m,).
     """
     nw = NU + NC + M
@@ -551,7 +557,7 @@ def reset(w, w_prev, qu_prev, yu_prev, qm, vm, h):
         qu_prev[i] = qm[ui] - h * vm[ui]
         yu_prev[i] = vm[ui]
         w[i] = vm[ui]
-    nw = w.shape[0]
+    nw = NU + NC + M
     for i in range(nw):
         w_prev[i] = w[i]
         w_prev[nw + i] = w[i]
@@ -597,7 +603,7 @@ class ComputedTorqueController:
         self._minv = np.ascontiguousarray(model.mass_inv)
         n, l, m = model.n, model.l, model.m
         self._w = np.zeros(n + m)
-        self._w_prev = np.zeros(2 * (n + m) + 1)  # the two solutions before the last, a flag
+        self._w_prev = np.zeros(history_size(n, m))
         self._qu_prev = np.zeros(n - l)
         self._yu_prev = np.zeros(n - l)
         self._qdes = np.full(n, np.nan)

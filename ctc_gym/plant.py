@@ -49,17 +49,15 @@ def plant_kernels(k: ModelKernels, n: int, m: int, l: int) -> PlantKernels:  # n
     kernels: their small loops unroll."""
     key = (id(k), n, m, l)
     if key not in _CACHE:
-        bindings = {
-            "N": n,
-            "M": m,
-            "L": l,
+        model_fns = {
             "phi_f": k.phi,
             "phi_q_f": k.phi_q,
             "gamma_f": k.gamma,
             "gen_force_f": k.gen_force,
             "input_matrix_f": k.input_matrix,
         }
-        tag = source_tag(sys.modules[__name__], _linalg, *list(bindings.values())[3:], repr((n, m, l)))
+        tag = source_tag(sys.modules[__name__], _linalg, *model_fns.values(), repr((n, m, l)))
+        bindings = {"N": n, "M": m, "L": l, **model_fns}
         fns = specialize(
             sys.modules[__name__],
             _KERNEL_NAMES,

@@ -6,7 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from .controller import NUM_STATS, controller_kernels
+from .controller import NUM_STATS, controller_kernels, history_size
 from .controller import workspace_shapes as ctrl_ws_shapes
 
 
@@ -20,10 +20,10 @@ class ComputedTorquePolicy:
 
     ``predict(observation, state=None, episode_start=None, deterministic=True)`` accepts one
     observation (obs_dim,) or a batch (B, obs_dim) and returns ``(action, state)``. The
-    controller's memory (its previous desired state, its last three Newton solutions) travels in
-    ``state``, an array (B, S); rows with ``episode_start`` (or every row when ``state`` is None) restart
-    from the measurement in the observation, exactly as the residual env's internal controller
-    does, so the actions equal that controller's force to rounding.
+    controller's memory (its previous desired state, its last three Newton solutions) travels
+    in ``state``, an array (B, S); rows with ``episode_start`` (or every row when ``state`` is
+    None) restart from the measurement in the observation, exactly as the residual env's internal
+    controller does, so the actions equal that controller's force to rounding.
     """
 
     def __init__(self, env: Any) -> None:
@@ -39,7 +39,8 @@ class ComputedTorquePolicy:
         n, m, l = model.n, model.m, model.l  # noqa: E741
         self.n, self.l = n, l
         self.nw, self.nu = n + m, n - l
-        self.state_size = 3 * self.nw + 1 + 2 * self.nu  # [w, w₁, w₂, flag, q_u,prev, y_u,prev]
+        self.nh = history_size(n, m)
+        self.state_size = self.nw + self.nh + 2 * self.nu  # [w, w_prev, q_u,prev, y_u,prev]
         ws, wm = ctrl_ws_shapes(n, m, l)
         self._ws, self._wm = np.zeros(ws), np.zeros(wm)
         self._iws = np.zeros(n + m, dtype=np.int64)
@@ -86,9 +87,10 @@ class ComputedTorquePolicy:
             yc = np.ascontiguousarray(obs[b, sl["desired"]].reshape(3, self.l))
             row = state[b]
             w = row[: self.nw]
-            w_prev = row[self.nw : 3 * self.nw + 1]
-            qu_prev = row[3 * self.nw + 1 : 3 * self.nw + 1 + self.nu]
-            yu_prev = row[3 * self.nw + 1 + self.nu :]
+            o = self.nw + self.nh
+            w_prev = row[self.nw : o]
+            qu_prev = row[o : o + self.nu]
+            yu_prev = row[o + self.nu :]
             if starts[b]:
                 self._k.reset(w, w_prev, qu_prev, yu_prev, q, v, opts.h)
             self._k.step(

@@ -14,6 +14,7 @@ import numpy as np
 from .._validation import finite_float, non_negative, positive, positive_int
 from ..config import SYSTEMS
 from ..controller import STAT_CONVERGED, STAT_ITERATIONS, STAT_RESIDUAL, controller_kernels
+from ..controller import history_size as ctrl_history_size
 from ..controller import workspace_shapes as ctrl_ws_shapes
 from ..models.base import NatCoordModel
 from ..plant import check_force_limit, plant_kernels
@@ -365,7 +366,7 @@ class SimBatch:
         cws, cwm = ctrl_ws_shapes(n, m, l)
         self.cws, self.cwm = f((S, cws[0] + 16)), f((S, cwm[0] + 1) + cwm[1:])
         self.ciws = f((S, n + m + 16), dtype=np.int64)
-        self.w, self.w_prev = f((B, n + m)), f((B, 2 * (n + m) + 1))  # see controller.step
+        self.w, self.w_prev = f((B, n + m)), f((B, ctrl_history_size(n, m)))
         self.qu_prev, self.yu_prev = f((B, n - l)), f((B, n - l))
         self.qdes, self.ydes, self.stats = f((B, n)), f((B, n)), f((B, 5))
         self.pn = np.ascontiguousarray(nom.params)
