@@ -22,6 +22,7 @@ FILES = (
     "command.txt",
     "eval.csv",
     "learning_curve.png",
+    "attempts.txt",  # sweep trials: how often the trial started, and from which checkpoint
 )
 
 

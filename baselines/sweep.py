@@ -42,7 +42,8 @@ from ctc_gym._io import atomic_write_text
 from ctc_gym.scoring import PRIMARY
 
 from .common import HELD_OUT_SEED, ROOT, UsageError, load_scenario
-from .train_residual import _RUN_KEYS, _SB3_KEYS, ALGOS, VALIDATION_SEED
+from .ship import FILES as SHIP_FILES
+from .train_residual import _RUN_KEYS, _SB3_KEYS, ALGOS, VALIDATION_SEED, latest_checkpoint, read_best
 
 _TOP_KEYS = {
     "name",
@@ -167,11 +168,7 @@ def load_sweep(path: str | os.PathLike) -> dict[str, Any]:
     spec["env_kwargs"] = env_kwargs
 
     spec["num_samples"] = _int(raw, "num_samples", 1, 1)
-    drawn = [
-        v
-        for v in list(hp.values()) + list(env_kwargs.values())
-        if isinstance(v, dict) and len(v) == 1 and next(iter(v)) in _SPACES and next(iter(v)) != "grid"
-    ]
+    drawn = [v for v in list(hp.values()) + list(env_kwargs.values()) if _space(v)[0] not in (None, "grid")]
     if spec["num_samples"] > 1 and not drawn:
         raise _err(
             "num_samples", "> 1 repeats identical trials unless a value is drawn (choice, uniform, ...)"
@@ -210,9 +207,17 @@ def _int(d: dict, key: str, default: int, lo: int, field: str | None = None) -> 
     return val
 
 
-def _check_space(field: str, val: Any) -> None:
+def _space(val: Any) -> tuple[str | None, Any]:
+    """(kind, argument) of a search space such as ``{loguniform: [1e-4, 1e-3]}``; (None, val)
+    for a plain value."""
     if isinstance(val, dict) and len(val) == 1 and next(iter(val)) in _SPACES:
-        kind, arg = next(iter(val.items()))
+        return next(iter(val.items()))
+    return None, val
+
+
+def _check_space(field: str, val: Any) -> None:
+    kind, arg = _space(val)
+    if kind is not None:
         if kind in ("grid", "choice"):
             if not isinstance(arg, list) or not arg:
                 raise _err(field, f"{kind}: a non-empty list; got {arg!r}")
@@ -227,8 +232,8 @@ def _check_space(field: str, val: Any) -> None:
 def _to_tune(val: Any) -> Any:
     from ray import tune
 
-    if isinstance(val, dict) and len(val) == 1 and next(iter(val)) in _SPACES:
-        kind, arg = next(iter(val.items()))
+    kind, arg = _space(val)
+    if kind is not None:
         return {
             "grid": tune.grid_search,
             "choice": tune.choice,
@@ -266,7 +271,7 @@ def variant_label(spec: dict[str, Any], config: dict[str, Any]) -> str:
     for group in ("hyperparams", "env_kwargs"):
         short = "hp" if group == "hyperparams" else "env_kwargs"
         for key, val in spec[group].items():
-            if isinstance(val, dict) and len(val) == 1 and next(iter(val)) in _SPACES:
+            if _space(val)[0] is not None:
                 v = config[short][key]
                 parts.append(f"{key}={v:.6g}" if isinstance(v, float) else f"{key}={v}")
     return ", ".join(parts)
@@ -275,20 +280,9 @@ def variant_label(spec: dict[str, Any], config: dict[str, Any]) -> str:
 # --------------------------------------------------------------------------------------------
 # one trial (runs in a Ray worker)
 
-_RUN_FILES = (
-    "attempts.txt",
-    "final.json",
-    "config.yml",
-    "args.yml",
-    "command.txt",
-    "env_kwargs.yml",
-    "algo.txt",
-    "eval.csv",
-    "learning_curve.png",
-    "best_model.zip",
-    "vecnormalize.pkl",
-    "progress.csv",
-)
+#: What a checkpoint carries besides the SB3 checkpoint: everything ``baselines.ship`` copies,
+#: plus the trial's final metrics and SB3's log.
+_RUN_FILES = SHIP_FILES + ("final.json", "progress.csv")
 
 
 def _pack(run_dir: Path, dest: Path, steps: int | None) -> None:
@@ -308,8 +302,6 @@ def _pack(run_dir: Path, dest: Path, steps: int | None) -> None:
 
 
 def _latest_steps(run_dir: Path) -> int:
-    from .train_residual import latest_checkpoint
-
     latest = latest_checkpoint(run_dir / "checkpoints")
     return latest[0] if latest else 0
 
@@ -378,9 +370,9 @@ def run_trial(config: dict[str, Any]) -> None:
         with tempfile.TemporaryDirectory() as tmp:
             _pack(run_dir, Path(tmp), event["checkpoint"])
             tune.report(metrics, checkpoint=tune.Checkpoint.from_directory(tmp))
-        for old in (run_dir / "checkpoints").glob("*_*"):  # Tune keeps its own copies
-            if not old.stem.endswith(f"_{event['checkpoint']}"):
-                old.unlink(missing_ok=True)
+        for stale in (run_dir / "checkpoints").glob("*_*"):  # Tune keeps its own copies
+            if not stale.stem.endswith(f"_{event['checkpoint']}"):
+                stale.unlink(missing_ok=True)
         if config.get("inject_failure") and attempt == 1:
             raise InjectedFailureError(f"injected failure after checkpoint {event['checkpoint']}")
 
@@ -392,8 +384,6 @@ def run_trial(config: dict[str, Any]) -> None:
     rows = evaluate(
         [cell["scenario"]], [str(run_dir)], ev["episodes"], ev["seed"], run_dir / "evaluate", progress=False
     )
-    from .train_residual import read_best
-
     final = {
         **common,
         "timesteps": trainer.timesteps,

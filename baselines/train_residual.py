@@ -139,7 +139,7 @@ class _Trainer:
         self.resumed_from = 0
         self.timesteps = 0
         if args.env_kwargs:  # command-line overrides, recorded in config.yml and env_kwargs.yml
-            self.hp["env_kwargs"] = {**(self.hp.get("env_kwargs") or {}), **args.env_kwargs}
+            self.hp = _merge(self.hp, {"env_kwargs": args.env_kwargs})
         self.env_kwargs = {**load_scenario(args.scenario), **(self.hp.get("env_kwargs") or {})}
 
     def make_vec_env(self, seed: int):

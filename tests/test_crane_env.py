@@ -1,14 +1,12 @@
 """The crane environments, tested the same way as the cart-pole's."""
 
 import os
-import warnings
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 import gymnasium as gym
 import numpy as np
 import pytest
-from gymnasium.utils.env_checker import check_env
 
 import ctc_gym  # noqa: F401
 from ctc_gym.envs import CraneHoistNatCoordEnv, CraneHoistNatCoordResidualEnv
@@ -26,15 +24,6 @@ SHORT = {
     "plant_params": {"m2": 1.2},
     "force_limit": [0.5, 12.0],
 }
-
-
-@pytest.mark.parametrize("env_id", IDS)
-def test_check_env_passes_without_warnings(env_id):
-    for mode in (None, "rgb_array", "human"):
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always")
-            check_env(gym.make(env_id, render_mode=mode).unwrapped, skip_render_check=mode is None)
-        assert [str(w.message) for w in caught] == []
 
 
 def test_default_task_tracks_like_reproduce():

@@ -27,7 +27,11 @@ HARD = dict(
 )
 
 
-@pytest.mark.parametrize("env_id", IDS)
+#: every registered id, the crane's included (tests/test_crane_env.py tests the rest of them)
+ALL_IDS = IDS + ["ctc_gym:CraneHoistNatCoord-v0", "ctc_gym:CraneHoistNatCoordResidual-v0"]
+
+
+@pytest.mark.parametrize("env_id", ALL_IDS)
 def test_check_env_passes_without_warnings(env_id):
     for mode in (None, "rgb_array", "human"):
         with warnings.catch_warnings(record=True) as caught:
