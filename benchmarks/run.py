@@ -1,7 +1,9 @@
 """Throughput of the core, with Gymnasium's CartPole-v1 step measured in the same run as yardstick.
 
-Run: ``python -m benchmarks.run`` (add ``--quick`` for fewer repetitions). Prints a Markdown
-table of medians; the numbers in the README come from this command.
+Run: ``python -m benchmarks.run`` (add ``--quick`` for fewer repetitions). Prints Markdown
+tables of medians; the numbers in the README come from this command. The environment table
+measures each of our environments and its Gymnasium yardstick in alternation, round by round,
+and judges the targets on the median of the per-round ratios (their range is printed too).
 """
 
 from __future__ import annotations
@@ -27,7 +29,25 @@ def _median_per_call(fn: Callable[[], object], calls: int, repeats: int) -> floa
     return statistics.median(samples)
 
 
-def bench_cartpole_v1(calls: int, repeats: int) -> float:
+def _interleaved(fns: dict[str, tuple[Callable[[], object], int]], rounds: int) -> dict[str, list[float]]:
+    """Per-call times [s] of several functions measured in alternation: each of ``rounds``
+    rounds times ``calls`` calls of every function in turn, so that the yardstick and the
+    measured code share the machine's state (its load and clock drift over seconds on this
+    shared machine), and a ratio taken within a round is fair even when the machine is not."""
+    for fn, _ in fns.values():
+        fn()  # warm-up (compilation, caches)
+    out: dict[str, list[float]] = {name: [] for name in fns}
+    for _ in range(rounds):
+        for name, (fn, calls) in fns.items():
+            t0 = time.perf_counter()
+            for _ in range(calls):
+                fn()
+            out[name].append((time.perf_counter() - t0) / calls)
+    return out
+
+
+def cartpole_v1_stepper(calls: int) -> Callable[[], object]:
+    """One env.step of Gymnasium's CartPole-v1 through gymnasium.make, random pre-drawn actions."""
     import gymnasium as gym
 
     env = gym.make("CartPole-v1")
@@ -46,11 +66,15 @@ def bench_cartpole_v1(calls: int, repeats: int) -> float:
         if term or trunc:
             env.reset()
 
-    return _median_per_call(one, calls, repeats)
+    return one
 
 
-def bench_env_step(env_id: str, calls: int, repeats: int, **kwargs) -> float:
-    """Median time of env.step through gymnasium.make (default wrappers), zero/constant actions."""
+def bench_cartpole_v1(calls: int, repeats: int) -> float:
+    return _median_per_call(cartpole_v1_stepper(calls), calls, repeats)
+
+
+def env_stepper(env_id: str, **kwargs) -> Callable[[], object]:
+    """One env.step through gymnasium.make (default wrappers), zero/constant actions."""
     import gymnasium as gym
 
     import ctc_gym  # noqa: F401
@@ -64,16 +88,15 @@ def bench_env_step(env_id: str, calls: int, repeats: int, **kwargs) -> float:
         if term or trunc:
             env.reset()
 
-    return _median_per_call(one, calls, repeats)
+    return one
 
 
-def bench_vector(make, num_envs: int, steps: int, repeats: int) -> float:
-    """Median env-steps per second of a vector env at ``num_envs`` (actions pre-drawn)."""
+def vector_stepper(make: Callable[[int], object], num_envs: int) -> Callable[[], object]:
+    """One step of a vector env of ``num_envs`` sub-envs (zero actions; autoresets included)."""
     env = make(num_envs)
     env.reset(seed=0)
     actions = np.zeros(env.action_space.shape, dtype=env.action_space.dtype)
-    per_call = _median_per_call(lambda: env.step(actions), steps, repeats)
-    return num_envs / per_call
+    return lambda: env.step(actions)
 
 
 def bench_reset_randomized(repeats: int) -> float:
@@ -90,38 +113,60 @@ def env_table(quick: bool) -> list[str]:
 
     from ctc_gym.envs.vector import CartPoleNatCoordVectorEnv
 
-    calls, repeats = (2000, 3) if quick else (10000, 7)
-    yard = bench_cartpole_v1(calls, repeats)
-    plain = bench_env_step("ctc_gym:CartPoleNatCoord-v0", calls, repeats)
-    resid = bench_env_step("ctc_gym:CartPoleNatCoordResidual-v0", calls, repeats)
+    calls, rounds = (500, 5) if quick else (1000, 21)
+    single = _interleaved(
+        {
+            "yard": (cartpole_v1_stepper(calls), calls),
+            "plain": (env_stepper("ctc_gym:CartPoleNatCoord-v0"), calls),
+            "resid": (env_stepper("ctc_gym:CartPoleNatCoordResidual-v0"), calls),
+        },
+        rounds,
+    )
     n = 1024
-    vsteps = 50 if quick else 200
-    cp_vec = bench_vector(lambda k: CartPoleVectorEnv(num_envs=k), n, vsteps * 4, repeats)
-    our_vec = bench_vector(lambda k: CartPoleNatCoordVectorEnv(num_envs=k), n, vsteps, repeats)
-    our_rvec = bench_vector(
-        lambda k: CartPoleNatCoordVectorEnv(num_envs=k, residual=True), n, vsteps, repeats
+    vsteps = 20 if quick else 50
+    vec = _interleaved(
+        {
+            "yard": (vector_stepper(lambda k: CartPoleVectorEnv(num_envs=k), n), vsteps * 8),
+            "plain": (vector_stepper(lambda k: CartPoleNatCoordVectorEnv(num_envs=k), n), vsteps),
+            "resid": (
+                vector_stepper(lambda k: CartPoleNatCoordVectorEnv(num_envs=k, residual=True), n),
+                vsteps,
+            ),
+        },
+        rounds,
     )
     reset = bench_reset_randomized(3 if quick else 5)
+    med = statistics.median
+
+    def ratios(times: dict[str, list[float]], key: str, inverse: bool) -> list[float]:
+        pairs = zip(times[key], times["yard"])
+        return sorted(y / t if inverse else t / y for t, y in pairs)
 
     def us(x: float) -> str:
         return f"{x * 1e6:.1f} µs"
 
-    def mps(x: float) -> str:
-        return f"{x / 1e6:.2f} M/s"
+    def mps(per_call: float) -> str:
+        return f"{n / per_call / 1e6:.2f} M/s"
 
+    def spread(r: list[float], fmt: str) -> str:
+        return f"{med(r):{fmt}} ({r[0]:{fmt}}–{r[-1]:{fmt}})"
+
+    r_plain, r_resid = ratios(single, "plain", False), ratios(single, "resid", False)
+    v_plain, v_resid = ratios(vec, "plain", True), ratios(vec, "resid", True)
     rows = [
-        "| what | median | ratio | target | met |",
+        "| what | median | ratio (range over rounds) | target | met |",
         "|---|---|---|---|---|",
-        f"| CartPole-v1 via gymnasium.make, env.step (yardstick) | {us(yard)} | 1.0 | — | |",
-        f"| CartPoleNatCoord-v0 via gymnasium.make, env.step | {us(plain)} | {plain / yard:.1f}× | — | |",
-        f"| CartPoleNatCoordResidual-v0 via gymnasium.make, env.step | {us(resid)} | "
-        f"{resid / yard:.1f}× | ≤ 3× | {'yes' if resid <= 3 * yard else 'NO'} |",
-        f"| CartPoleVectorEnv, N = {n} (yardstick) | {mps(cp_vec)} env-steps | 1.0 | — | |",
-        f"| CartPoleNatCoordVectorEnv (plain), N = {n} | {mps(our_vec)} env-steps | "
-        f"{our_vec / cp_vec:.3f} | ≥ 0.1 | {'yes' if our_vec >= 0.1 * cp_vec else 'NO'} |",
+        f"| CartPole-v1 via gymnasium.make, env.step (yardstick) | {us(med(single['yard']))} | 1.0 | — | |",
+        f"| CartPoleNatCoord-v0 via gymnasium.make, env.step | {us(med(single['plain']))} | "
+        f"{spread(r_plain, '.1f')}× | — | |",
+        f"| CartPoleNatCoordResidual-v0 via gymnasium.make, env.step | {us(med(single['resid']))} | "
+        f"{spread(r_resid, '.1f')}× | ≤ 3× | {'yes' if med(r_resid) <= 3 else 'NO'} |",
+        f"| CartPoleVectorEnv, N = {n} (yardstick) | {mps(med(vec['yard']))} env-steps | 1.0 | — | |",
+        f"| CartPoleNatCoordVectorEnv (plain), N = {n} | {mps(med(vec['plain']))} env-steps | "
+        f"{spread(v_plain, '.3f')} | ≥ 0.1 | {'yes' if med(v_plain) >= 0.1 else 'NO'} |",
         f"| CartPoleNatCoordVectorEnv (residual, controller in the loop), N = {n} | "
-        f"{mps(our_rvec)} env-steps | {our_rvec / cp_vec:.3f} | ≥ 0.1 | "
-        f"{'yes' if our_rvec >= 0.1 * cp_vec else 'NO'} |",
+        f"{mps(med(vec['resid']))} env-steps | {spread(v_resid, '.3f')} | ≥ 0.1 | "
+        f"{'yes' if med(v_resid) >= 0.1 else 'NO'} |",
         f"| reset with a new randomised trajectory (reference solve included) | "
         f"{reset * 1e3:.1f} ms | — | ≤ 50 ms | {'yes' if reset <= 0.05 else 'NO'} |",
     ]

@@ -16,7 +16,7 @@ PIVOT_RTOL = 1e-14
 
 
 @njit(cache=True)
-def lu_factor(a: np.ndarray, piv: np.ndarray) -> bool:
+def lu_factor(a: np.ndarray, piv: np.ndarray, n: int = -1) -> bool:
     """LU-factorise the square matrix ``a`` in place with partial pivoting.
 
     On return ``a`` holds L (unit lower, below the diagonal) and U; ``piv[k]`` is the row swapped
@@ -58,9 +58,11 @@ def lu_factor(a: np.ndarray, piv: np.ndarray) -> bool:
 
 
 @njit(cache=True)
-def lu_solve(lu: np.ndarray, piv: np.ndarray, b: np.ndarray) -> None:
-    """Solve ``A x = b`` in place (``b`` becomes ``x``) from the factors of :func:`lu_factor`."""
-    n = lu.shape[0]
+def lu_solve(lu: np.ndarray, piv: np.ndarray, b: np.ndarray, n: int = -1) -> None:
+    """Solve ``A x = b`` in place (``b`` becomes ``x``) from the factors of :func:`lu_factor`
+    (``n`` as there)."""
+    if n < 0:
+        n = lu.shape[0]
     for k in range(n):
         p = piv[k]
         if p != k:
@@ -116,16 +118,19 @@ def cond1_from_lu(a_norm1: float, lu: np.ndarray, piv: np.ndarray, e: np.ndarray
 
 
 @njit(cache=True)
-def solve_inplace(a: np.ndarray, b: np.ndarray, piv: np.ndarray) -> bool:
-    """Solve ``a x = b`` in place: ``b`` becomes ``x``, ``a`` its LU factors. False if singular."""
-    if a.shape[0] == 1:
+def solve_inplace(a: np.ndarray, b: np.ndarray, piv: np.ndarray, n: int = -1) -> bool:
+    """Solve ``a x = b`` in place: ``b`` becomes ``x``, ``a`` its LU factors. False if singular.
+    ``n``: the size, as in :func:`lu_factor`."""
+    if n < 0:
+        n = a.shape[0]
+    if n == 1:
         if not abs(a[0, 0]) > 0.0:
             return False
         b[0] = b[0] / a[0, 0]
         return True
-    if not lu_factor(a, piv):
+    if not lu_factor(a, piv, n):
         return False
-    lu_solve(a, piv, b)
+    lu_solve(a, piv, b, n)
     return True
 
 
@@ -196,9 +201,11 @@ def svd_solve(a: np.ndarray, b: np.ndarray, v: np.ndarray, x: np.ndarray) -> Non
 # Small products written as loops into preallocated outputs: numba maps ``@`` onto BLAS, whose
 # call overhead (~0.3-1 µs) and result allocation dwarf the arithmetic at these sizes.
 @njit(cache=True)
-def mv(a: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
-    """out = a @ x for a (r, c) matrix and a (c,) vector."""
-    r, c = a.shape
+def mv(a: np.ndarray, x: np.ndarray, out: np.ndarray, r: int = -1, c: int = -1) -> None:
+    """out = a @ x for a (r, c) matrix and a (c,) vector (r, c: the sizes when the caller knows
+    them at compile time, so that the loops unroll; −1 reads them from ``a``)."""
+    if r < 0:
+        r, c = a.shape
     for i in range(r):
         s = 0.0
         for j in range(c):
@@ -207,9 +214,10 @@ def mv(a: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def mtv(a: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
-    """out = a.T @ x for a (r, c) matrix and a (r,) vector."""
-    r, c = a.shape
+def mtv(a: np.ndarray, x: np.ndarray, out: np.ndarray, r: int = -1, c: int = -1) -> None:
+    """out = a.T @ x for a (r, c) matrix and a (r,) vector (sizes as in :func:`mv`)."""
+    if r < 0:
+        r, c = a.shape
     for j in range(c):
         out[j] = 0.0
     for i in range(r):
@@ -219,10 +227,11 @@ def mtv(a: np.ndarray, x: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def mm(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """out = a @ b for (r, k) and (k, c) matrices."""
-    r, k = a.shape
-    c = b.shape[1]
+def mm(a: np.ndarray, b: np.ndarray, out: np.ndarray, r: int = -1, k: int = -1, c: int = -1) -> None:
+    """out = a @ b for (r, k) and (k, c) matrices (sizes as in :func:`mv`)."""
+    if r < 0:
+        r, k = a.shape
+        c = b.shape[1]
     for i in range(r):
         for j in range(c):
             s = 0.0
@@ -232,10 +241,11 @@ def mm(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def mmt(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
-    """out = a @ b.T for (r, k) and (c, k) matrices."""
-    r, k = a.shape
-    c = b.shape[0]
+def mmt(a: np.ndarray, b: np.ndarray, out: np.ndarray, r: int = -1, k: int = -1, c: int = -1) -> None:
+    """out = a @ b.T for (r, k) and (c, k) matrices (sizes as in :func:`mv`)."""
+    if r < 0:
+        r, k = a.shape
+        c = b.shape[0]
     for i in range(r):
         for j in range(c):
             s = 0.0
@@ -245,9 +255,12 @@ def mmt(a: np.ndarray, b: np.ndarray, out: np.ndarray) -> None:
 
 
 @njit(cache=True)
-def copy_into(src: np.ndarray, dst: np.ndarray) -> None:
-    """dst[:] = src for 1-D arrays, as a loop (a slice copy needs the allocator in numba)."""
-    for i in range(src.shape[0]):
+def copy_into(src: np.ndarray, dst: np.ndarray, n: int = -1) -> None:
+    """dst[:] = src for 1-D arrays, as a loop (a slice copy needs the allocator in numba); ``n``
+    as in :func:`mv`."""
+    if n < 0:
+        n = src.shape[0]
+    for i in range(n):
         dst[i] = src[i]
 
 

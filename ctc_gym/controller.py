@@ -94,7 +94,14 @@ _KERNEL_NAMES = (
 _CACHE: dict[tuple, ControllerKernels] = {}
 #: Helpers inlined into their callers: a call passes every array as an exploded struct, which
 #: for these many-argument helpers cost more than their arithmetic.
-_INLINED = ("assemble", "desired_acceleration", "jacobian_blocks", "_reduced_views")
+_INLINED = (
+    "assemble",
+    "desired_acceleration",
+    "jacobian_blocks",
+    "_reduced_views",
+    "reduced_residual",
+    "reduced_jacobian",
+)
 
 
 def controller_kernels(k: ModelKernels, controlled: tuple[int, ...], n: int, m: int) -> ControllerKernels:
@@ -157,7 +164,7 @@ def desired_acceleration(qd, yd, u, lam, qm, vm, p, minv, kp, kd, jac, hm, f, tn
     phi_q_f(qd, p, jac)
     input_matrix_f(qd, p, hm)
     gen_force_f(qd, yd, p, f)
-    mtv(jac, lam, tn)
+    mtv(jac, lam, tn, M, n)
     for i in range(n):
         s = f[i] - tn[i]
         for j in range(NC):
@@ -165,7 +172,7 @@ def desired_acceleration(qd, yd, u, lam, qm, vm, p, minv, kp, kd, jac, hm, f, tn
         for j in range(n):
             s -= kp[i, j] * (qd[j] - qm[j]) + kd[i, j] * (yd[j] - vm[j])
         f[i] = s
-    mv(minv, f, acc)
+    mv(minv, f, acc, n, n)
 
 
 def jacobian_blocks(qd, yd, u, lam, p, minv, kp, kd, jac, hm, dq, dv, a, ma, mb, mh, mjt):
@@ -185,8 +192,8 @@ def jacobian_blocks(qd, yd, u, lam, p, minv, kp, kd, jac, hm, dq, dv, a, ma, mb,
                 sb += minv[i, t] * (kd[t, c] - dv[t, c])
             ma[i, j] = sa
             mb[i, j] = sb
-    mm(minv, hm, mh)
-    mmt(minv, jac, mjt)
+    mm(minv, hm, mh, n, n, NC)
+    mmt(minv, jac, mjt, n, n, M)
 
 
 def _reduced_views(w, qm, yc, ws, wm):
@@ -412,12 +419,12 @@ def step(
     e, o = take(ws, o, nw)
     pred, o = take(ws, o, nw)
     scratch = ws[o:]
-    copy_into(w, w0)  # the last solution: the fallback if no iterate is finite
+    copy_into(w, w0, nw)  # the last solution: the fallback if no iterate is finite
     for i in range(nw):  # quadratic extrapolation of the last three solutions
         pred[i] = 3.0 * (w[i] - w_prev[i]) + w_prev[nw + i]
     if w_prev[2 * nw] > 0.5:  # it beat the last solution as a guess at the last step
-        copy_into(pred, w)
-    copy_into(w, best)
+        copy_into(pred, w, nw)
+    copy_into(w, best, nw)
     best_res = np.inf
     reduced_residual(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, scratch, wm)
     it = 0
@@ -434,7 +441,7 @@ def step(
                 res = r
         if res < best_res:  # False for NaN
             best_res = res
-            copy_into(w, best)
+            copy_into(w, best, nw)
         if it > 0 and res <= tol_res and step_size <= tol_step:
             converged = True
             break
@@ -444,8 +451,8 @@ def step(
         jn = norm1(J) if want_cond else 0.0
         for i in range(nw):
             dw[i] = -R[i]
-        if lu_factor(J, iws):
-            lu_solve(J, iws, dw)
+        if lu_factor(J, iws, nw):  # nw is a compile-time constant: the loops unroll
+            lu_solve(J, iws, dw, nw)
             if want_cond:
                 cond = cond1_from_lu(jn, J, iws, e)
         else:
@@ -465,10 +472,10 @@ def step(
         reduced_residual(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, scratch, wm)
     if not converged:
         if np.isfinite(best_res):
-            copy_into(best, w)
+            copy_into(best, w, nw)
             res = best_res
         else:
-            copy_into(w0, w)
+            copy_into(w0, w, nw)
             res = np.inf
     # Which guess was closer to this solution decides the next step's: the extrapolation wins on
     # smooth motion, the last solution when the measurement is noisy. Then shift the history.

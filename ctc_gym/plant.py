@@ -114,18 +114,18 @@ def accel_into(
     phi_q_f(q, p, jac)
     gamma_f(q, v, p, rhs)
     phi_f(q, p, t1)
-    mv(jac, v, t2)
+    mv(jac, v, t2, m, n)
     for i in range(m):  # rhs of the constraint row of eq. (25)
         rhs[i] = -rhs[i] - 2.0 * alpha * t2[i] - beta * beta * t1[i]
-    mmt(minv, jac, minv_jt)
-    mv(minv, force, minv_f)
-    mm(jac, minv_jt, schur)
-    mv(jac, minv_f, lam)
+    mmt(minv, jac, minv_jt, n, n, m)
+    mv(minv, force, minv_f, n, n)
+    mm(jac, minv_jt, schur, m, n, m)
+    mv(jac, minv_f, lam, m, n)
     for i in range(m):
         lam[i] -= rhs[i]
-    if not solve_inplace(schur, lam, iws):
+    if not solve_inplace(schur, lam, iws, m):
         lam[:] = np.nan
-    mv(minv_jt, lam, qdd)
+    mv(minv_jt, lam, qdd, n, m)
     for i in range(n):
         qdd[i] = minv_f[i] - qdd[i]
 

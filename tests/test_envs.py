@@ -86,11 +86,34 @@ def test_single_and_vector_env_agree_across_resets(residual):
                 resets += 1
             else:
                 o, r, te, tr, info = e.step(act[i])
-                assert vinfo["force_applied"][i] == pytest.approx(info["force_applied"], abs=1e-9)
+                for key, val in info.items():  # every info value, as the single env has it
+                    assert vinfo[f"_{key}"][i], key
+                    if isinstance(val, str):
+                        assert vinfo[key][i] == val
+                    else:
+                        assert np.allclose(vinfo[key][i], val, atol=1e-9, rtol=0), key
             assert np.max(np.abs(vobs[i] - o)) <= 1e-9
             assert abs(vrew[i] - r) <= 1e-9 and vterm[i] == te and vtrunc[i] == tr
         pending = vterm | vtrunc
     assert resets >= 2 * n
+
+
+def test_vector_env_actions_and_info_arrays():
+    vec = CartPoleNatCoordVectorEnv(num_envs=3, residual=True, **SHORT)
+    _, info0 = vec.reset(seed=0)
+    with pytest.raises(ValueError, match=r"sub-env\(s\) \[1\] got non-finite"):
+        vec.step(np.array([[0.0], [np.nan], [0.0]]))
+    with pytest.raises(ValueError, match=r"shape \(3, 1\)"):
+        vec.step(np.zeros(2))
+    _, _, _, _, info = vec.step(np.array([[2.0], [-0.5], [-7.0]]))
+    assert info["action_clipped"].tolist() == [True, False, True]
+    ref = info0["force_reference"]  # the controller's force at t0, held over the step
+    expect = ref + vec.options.residual_scale * np.array([1.0, -0.5, -1.0])
+    assert np.allclose(info["force_applied"], expect, atol=1e-12)
+    kept = {k: np.array(v, copy=True) for k, v in info.items() if not k.startswith("_")}
+    vec.step(np.zeros((3, 1)))  # a later step must not change the arrays handed out before
+    for key, val in kept.items():
+        assert np.array_equal(info[key], val), key
 
 
 def test_zero_residual_equals_reference_policy():

@@ -44,9 +44,11 @@ class EnvKernels(NamedTuple):
 _CACHE: dict[tuple, EnvKernels] = {}
 
 
-def env_kernels(model_kernels, plant_k, ctrl_k, cidx: tuple[int, ...]) -> EnvKernels:
-    """The environment kernels for one model (compiled once per model kind)."""
-    key = (id(model_kernels), id(plant_k), id(ctrl_k))
+def env_kernels(model_kernels, plant_k, ctrl_k, cidx: tuple[int, ...], n: int, d: int) -> EnvKernels:
+    """The environment kernels for one model with n coordinates, controlled coordinates ``cidx``
+    and d derived quantities (compiled once per model kind; the sizes are compile-time
+    constants)."""
+    key = (id(model_kernels), id(plant_k), id(ctrl_k), n, d)
     if key not in _CACHE:
         bindings = {
             "plant_step_f": plant_k.step,
@@ -55,9 +57,14 @@ def env_kernels(model_kernels, plant_k, ctrl_k, cidx: tuple[int, ...]) -> EnvKer
             "ctrl_reset_f": ctrl_k.reset,
             "derived_f": model_kernels.derived,
             "CIDX": np.array(cidx, dtype=np.int64),
+            "N": n,
+            "NL": len(cidx),
+            "ND": d,
         }
         module = sys.modules[__name__]
-        tag = source_tag(module, _linalg, model_kernels.derived, plant_k.step, ctrl_k.step, repr(tuple(cidx)))
+        tag = source_tag(
+            module, _linalg, model_kernels.derived, plant_k.step, ctrl_k.step, repr((tuple(cidx), n, d))
+        )
         fns = specialize(
             module,
             ("observe_one", "step_one", "step_range", "step_batch"),
@@ -70,6 +77,7 @@ def env_kernels(model_kernels, plant_k, ctrl_k, cidx: tuple[int, ...]) -> EnvKer
 
 
 CIDX = np.zeros(0, dtype=np.int64)
+N = NL = ND = 0  # coordinates, controlled coordinates (= inputs), derived quantities
 
 
 def observe_one(
@@ -116,8 +124,8 @@ def observe_one(
     that a batch's working set stays in cache. Returns False (and leaves ``obs[b]`` untouched) if
     the state is not finite.
     """
-    n = q.shape[1]
-    nl = uctc.shape[1]
+    n = N
+    nl = NL
     k = kstep[b]
     row = tab[pidx[b], k]
     for i in range(n):
@@ -175,7 +183,7 @@ def observe_one(
         ob[o] = mv_[b, CIDX[j]] - row[nl + j]
         o += 1
     derived_f(mq[b], pn, derived_tmp[b])
-    for j in range(derived_tmp.shape[1]):
+    for j in range(ND):
         ob[o] = derived_tmp[b, j]
         o += 1
     ob[o] = k / nsteps
@@ -265,9 +273,9 @@ def step_one(
     Writes applied force, saturation flag, reward terms (tracking, swing, effort), constraint
     residual and termination code for env b.
     """
-    n = q.shape[1]
-    nl = uctc.shape[1]
-    nd = derived_tmp.shape[1]
+    n = N
+    nl = NL
+    nd = ND
     cmd = cmdbuf[b]  # commanded force; after the delay line, the one held now
     for j in range(nl):
         if residual:

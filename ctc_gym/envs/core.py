@@ -350,7 +350,7 @@ class SimBatch:
         self.d = len(nom.derived_names)
         self.pk = plant_kernels(pm.kernels, n, m, l)
         self.ck = controller_kernels(nom.kernels, nom.controlled, n, m)
-        self.ek = K.env_kernels(nom.kernels, self.pk, self.ck, nom.controlled)
+        self.ek = K.env_kernels(nom.kernels, self.pk, self.ck, nom.controlled, nom.n, len(nom.derived_names))
         B = num
         f = np.zeros
         self.q, self.v = f((B, n)), f((B, n))
@@ -406,7 +406,7 @@ class SimBatch:
         nom, pm = self.opts.nominal, self.opts.plant_model
         self.pk = plant_kernels(pm.kernels, pm.n, pm.m, pm.l)
         self.ck = controller_kernels(nom.kernels, nom.controlled, nom.n, nom.m)
-        self.ek = K.env_kernels(nom.kernels, self.pk, self.ck, nom.controlled)
+        self.ek = K.env_kernels(nom.kernels, self.pk, self.ck, nom.controlled, nom.n, len(nom.derived_names))
 
     # ------------------------------------------------------------------ tables in one array
     def _slot(self, entry: dict[str, Any]) -> int:

@@ -9,6 +9,7 @@ from gymnasium import spaces
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
+from numba import njit
 
 from .core import (
     TERMINATION_REASONS,
@@ -20,6 +21,77 @@ from .core import (
     parse_options,
     reset_trajectory,
 )
+
+
+@njit(cache=True)
+def _take_actions(a, out, clipped):
+    """Clip the (B, l) actions to [-1, 1] into ``out``, flag clipped rows; returns the number of
+    rows with a non-finite entry (then the step must be refused)."""
+    bad = 0
+    for b in range(a.shape[0]):
+        c = False
+        ok = True
+        for j in range(a.shape[1]):
+            x = a[b, j]
+            if not np.isfinite(x):
+                ok = False
+            y = min(max(x, -1.0), 1.0)
+            c = c or y != x
+            out[b, j] = y
+        clipped[b] = c
+        if not ok:
+            bad += 1
+    return bad
+
+
+@njit(cache=True)
+def _end_step(active, rew, term, kstep, limit, rewards, terminated, truncated, autoreset):
+    """Rewards (the single env's sum of the terms), terminated/truncated flags of the sub-envs
+    stepped (``active``; the others were reset), and who resets at the next step."""
+    for b in range(active.shape[0]):
+        a = active[b]
+        rewards[b] = rew[b, 0] + rew[b, 1] + rew[b, 2] if a else 0.0
+        terminated[b] = a and term[b] != 0
+        truncated[b] = a and term[b] == 0 and kstep[b] >= limit
+        autoreset[b] = terminated[b] or truncated[b]
+
+
+@njit(cache=True)
+def _info_block(out, h, kstep, nref, q, v, applied, cres, rew, tab, pidx, err, refs, fref, uctc, stats):
+    """The float per-step info of sub-env b in row b of ``out`` (B, K), one column per value (see
+    ``_info_layout``). Rows, not columns, per env: K rows 8 B·B bytes apart would all fall into
+    the same L1 cache set."""
+    n = q.shape[1]
+    nl = applied.shape[1]
+    for b in range(q.shape[0]):
+        s = pidx[b]
+        k = min(kstep[b], nref)
+        out[b, 0] = kstep[b] * h
+        o = 1
+        for i in range(n):
+            out[b, o + i] = q[b, i]
+            out[b, o + n + i] = v[b, i]
+        o += 2 * n
+        for j in range(nl):
+            out[b, o + j] = applied[b, j]
+        o += nl
+        out[b, o] = cres[b]
+        for j in range(3):
+            out[b, o + 1 + j] = rew[b, j]
+        o += 4
+        for j in range(err.shape[0]):
+            out[b, o + j] = q[b, err[j, 0]] - tab[s, k, err[j, 1]]
+        o += err.shape[0]
+        for j in range(refs.shape[0]):
+            out[b, o + j] = tab[s, k, refs[j]]
+        o += refs.shape[0]
+        for j in range(nl):
+            out[b, o + j] = tab[s, k, fref[j]]
+        o += nl
+        if uctc.shape[0] > 0:
+            for j in range(nl):
+                out[b, o + j] = uctc[b, j]
+            out[b, o + nl] = stats[b, 1]
 
 
 class CartPoleNatCoordVectorEnv(VectorEnv):
@@ -74,7 +146,38 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         self._clipped = np.zeros(self.num_envs, dtype=bool)
         self._err_cols, self._ref_cols = info_columns(opts.nominal)
         self._force_ref_cols = layout(opts.nominal)["force_ref"]
+        self._info_rows, self._info_keys = self._info_layout()
+        self._masks: dict[tuple[bool, bool], dict[str, np.ndarray]] = {}
+        self._info_args = (
+            np.array([(c, col) for _, c, col in self._err_cols], dtype=np.int64).reshape(-1, 2),
+            np.array([col for _, col in self._ref_cols], dtype=np.int64),
+            np.arange(self._force_ref_cols.start, self._force_ref_cols.stop, dtype=np.int64),
+        )
         self._renderer = None
+
+    def _info_layout(self) -> tuple[int, list[tuple[str, Any]]]:
+        """Rows of the float info block (:func:`_info_block`) and how each info key reads it."""
+        n, l = self._sim.n, self._sim.l  # noqa: E741
+        keys: list[tuple[str, Any]] = [("t", 0), ("q", slice(1, 1 + n)), ("qdot", slice(1 + n, 1 + 2 * n))]
+        o = 1 + 2 * n
+        keys.append(("force_applied", o if l == 1 else slice(o, o + l)))
+        o += l
+        keys += [("constraint_residual", o), ("reward_tracking", o + 1)]
+        keys += [("reward_swing", o + 2), ("reward_effort", o + 3)]
+        o += 4
+        for key, _, _ in self._err_cols:
+            keys.append((key, o))
+            o += 1
+        for key, _ in self._ref_cols:
+            keys.append((key, o))
+            o += 1
+        keys.append(("force_ref", o if l == 1 else slice(o, o + l)))
+        o += l
+        if self.options.residual:
+            keys.append(("force_reference", o if l == 1 else slice(o, o + l)))
+            keys.append(("newton_residual", o + l))
+            o += l + 1
+        return o, keys
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
@@ -90,7 +193,7 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         for i in range(self.num_envs):
             self._sim.reset_env(i, self._rngs[i], traj)
         self._autoreset[:] = False
-        self._clipped[:] = False
+        self._clipped = np.zeros(self.num_envs, dtype=bool)
         return self._sim.obs.copy(), self._infos(self._all, reset=True)
 
     def step(self, actions):
@@ -99,21 +202,23 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         if a.size != self.num_envs * sim.l:
             raise ValueError(f"actions must have shape ({self.num_envs}, {sim.l}); got {a.shape}")
         a = a.reshape(self.num_envs, sim.l)
-        if not np.isfinite(a).all():
+        clipped = np.empty(self.num_envs, dtype=bool)
+        if _take_actions(a, sim.act, clipped):
             bad = np.flatnonzero(~np.isfinite(a).all(axis=1)).tolist()
             raise ValueError(f"actions must be finite; sub-env(s) {bad} got non-finite values")
-        self._clipped = ((a > 1.0) | (a < -1.0)).any(axis=1)
-        np.clip(a, -1.0, 1.0, out=sim.act)
+        self._clipped = clipped
         active = ~self._autoreset
         sim.step_all(active)
         for i in np.flatnonzero(self._autoreset):
             sim.reset_env(int(i), self._rngs[i], None)
-        rew = sim.rew
-        rewards = np.where(active, rew[:, 0] + rew[:, 1] + rew[:, 2], 0.0)  # as the single env sums
-        terminated = (sim.term != 0) & active
-        truncated = (sim.kstep >= self._limit) & ~terminated & active
-        infos = self._infos(active)
-        self._autoreset = terminated | truncated
+        B = self.num_envs
+        rewards = np.empty(B)
+        terminated = np.empty(B, dtype=bool)
+        truncated = np.empty(B, dtype=bool)
+        _end_step(
+            active, sim.rew, sim.term, sim.kstep, self._limit, rewards, terminated, truncated, self._autoreset
+        )
+        infos = self._infos(active, terminated=terminated)
         return sim.obs.copy(), rewards, terminated, truncated, infos
 
     def reset_done(self, mask: np.ndarray) -> np.ndarray:
@@ -125,46 +230,49 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
             self._autoreset[i] = False
         return self._sim.obs.copy()
 
-    def _infos(self, active: np.ndarray, reset: bool = False) -> dict[str, Any]:
+    def _infos(
+        self, active: np.ndarray, reset: bool = False, terminated: np.ndarray | None = None
+    ) -> dict[str, Any]:
         sim = self._sim
-        opts = self.options
         B = self.num_envs
-        rows = sim._tab[sim.pidx, np.minimum(sim.kstep, opts.steps)]
-        one = sim.l == 1
-        info: dict[str, Any] = {
-            "t": sim.kstep * opts.h,
-            "q": sim.q.copy(),
-            "qdot": sim.v.copy(),
-            "force_applied": sim.applied[:, 0].copy() if one else sim.applied.copy(),
-            "saturated": sim.sat.copy(),
-            "constraint_residual": sim.cres.copy(),
-            "reward_tracking": sim.rew[:, 0].copy(),
-            "reward_swing": sim.rew[:, 1].copy(),
-            "reward_effort": sim.rew[:, 2].copy(),
-        }
-        for key, c, col in self._err_cols:
-            info[key] = sim.q[:, c] - rows[:, col]
-        for key, col in self._ref_cols:
-            info[key] = rows[:, col].copy()
-        fref = rows[:, self._force_ref_cols]
-        info["force_ref"] = fref[:, 0].copy() if one else fref.copy()
-        if opts.residual:
-            info["force_reference"] = sim.uctc[:, 0].copy() if one else sim.uctc.copy()
+        blk = np.empty((B, self._info_rows))
+        empty = sim.uctc[:0]
+        _info_block(
+            blk,
+            self.options.h,
+            sim.kstep,
+            self.options.steps,
+            sim.q,
+            sim.v,
+            sim.applied,
+            sim.cres,
+            sim.rew,
+            sim._tab,
+            sim.pidx,
+            *self._info_args,
+            sim.uctc if self.options.residual else empty,
+            sim.stats,
+        )
+        info: dict[str, Any] = {key: blk[:, at] for key, at in self._info_keys}
+        info["saturated"] = sim.sat.copy()
+        if self.options.residual:
             info["newton_iterations"] = sim.stats[:, 0].astype(np.int64)
-            info["newton_residual"] = sim.stats[:, 1].copy()
             info["newton_converged"] = sim.stats[:, 3] > 0
         if not reset:
-            info["action_clipped"] = self._clipped.copy()
-            ended = (sim.term != 0) & active
+            info["action_clipped"] = self._clipped
+            ended = terminated if terminated is not None else (sim.term != 0) & active
             if ended.any():
                 reasons = np.full(B, None, dtype=object)
                 for i in np.flatnonzero(ended):
                     reasons[i] = TERMINATION_REASONS[int(sim.term[i])]
                 info["termination_reason"] = reasons
-                info["_termination_reason"] = ended
-        for key in list(info):
-            if not key.startswith("_") and f"_{key}" not in info:
-                info[f"_{key}"] = self._all_true  # shared, read-only: every sub-env has the key
+                info["_termination_reason"] = ended.copy()
+        kind = (reset, "termination_reason" in info)  # what the keys depend on
+        masks = self._masks.get(kind)
+        if masks is None:
+            masks = {f"_{k}": self._all_true for k in info if not k.startswith("_") and f"_{k}" not in info}
+            self._masks[kind] = masks
+        info.update(masks)  # shared, read-only: every sub-env has these keys
         return info
 
     def render(self):

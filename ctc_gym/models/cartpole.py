@@ -62,17 +62,23 @@ def _contraction(q, lam, u, p, out):
 
 @njit(cache=True)
 def _gen_force(q, v, p, out):
-    out[0] = -p[_VISC] * v[0] - p[_COUL] * math.tanh(v[0] / p[_VEPS])
+    out[0] = -p[_VISC] * v[0]
+    if p[_COUL] != 0.0:  # tanh costs as much as the rest of the model; skipped in the paper's case
+        out[0] -= p[_COUL] * math.tanh(v[0] / p[_VEPS])
     out[1] = 0.0
     out[2] = -p[_M2] * p[_G]
 
 
 @njit(cache=True)
 def _gen_force_jac(q, v, p, dq, dv):
-    dq[:, :] = 0.0
-    dv[:, :] = 0.0
-    th = math.tanh(v[0] / p[_VEPS])
-    dv[0, 0] = -p[_VISC] - p[_COUL] * (1.0 - th * th) / p[_VEPS]
+    for i in range(3):  # loops, not slice assignments: those cost a call each in numba
+        for j in range(3):
+            dq[i, j] = 0.0
+            dv[i, j] = 0.0
+    dv[0, 0] = -p[_VISC]
+    if p[_COUL] != 0.0:
+        th = math.tanh(v[0] / p[_VEPS])
+        dv[0, 0] -= p[_COUL] * (1.0 - th * th) / p[_VEPS]
 
 
 @njit(cache=True)

@@ -68,7 +68,9 @@ def _contraction(q, lam, u, p, out):
 
 @njit(cache=True)
 def _gen_force(q, v, p, out):
-    out[0] = -p[_VISC] * v[0] - p[_COUL] * math.tanh(v[0] / p[_VEPS])
+    out[0] = -p[_VISC] * v[0]
+    if p[_COUL] != 0.0:  # tanh costs as much as the rest of the model; skipped without friction
+        out[0] -= p[_COUL] * math.tanh(v[0] / p[_VEPS])
     out[1] = 0.0
     out[2] = -p[_M2] * p[_G]
     out[3] = 0.0
@@ -80,8 +82,10 @@ def _gen_force_jac(q, v, p, dq, dv):
         for j in range(4):
             dq[i, j] = 0.0
             dv[i, j] = 0.0
-    th = math.tanh(v[0] / p[_VEPS])
-    dv[0, 0] = -p[_VISC] - p[_COUL] * (1.0 - th * th) / p[_VEPS]
+    dv[0, 0] = -p[_VISC]
+    if p[_COUL] != 0.0:
+        th = math.tanh(v[0] / p[_VEPS])
+        dv[0, 0] -= p[_COUL] * (1.0 - th * th) / p[_VEPS]
 
 
 @njit(cache=True)
