@@ -1,7 +1,9 @@
 algo: ppo
+env_kwargs: null
+hp: null
 no_progress: true
-out: runs/ppo_paper_saturated_s0
-resume: true
+out: /tmp/ray/session_2026-12-13_04-16-54_964914_17342/artifacts/2026-12-13_01-10-33/tune/driver_artifacts/ppo_paper_saturated_s3_fedfa_00028/run
+resume: false
 scenario: paper_saturated
-seed: 0
+seed: 3
 timesteps: 3000000
