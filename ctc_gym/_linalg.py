@@ -20,9 +20,12 @@ def lu_factor(a: np.ndarray, piv: np.ndarray, n: int = -1) -> bool:
     """LU-factorise the square matrix ``a`` in place with partial pivoting.
 
     On return ``a`` holds L (unit lower, below the diagonal) and U; ``piv[k]`` is the row swapped
-    with row k at step k. Returns False when a pivot is (relatively) zero or not finite.
+    with row k at step k. Returns False when a pivot is (relatively) zero or not finite. ``n``:
+    the size of ``a`` when the caller knows it at compile time (the loops then unroll); −1 (the
+    default) reads it from ``a``.
     """
-    n = a.shape[0]
+    if n < 0:
+        n = a.shape[0]
     scale = 0.0
     for i in range(n):
         for j in range(n):

@@ -114,6 +114,9 @@ def test_vector_env_actions_and_info_arrays():
     vec.step(np.zeros((3, 1)))  # a later step must not change the arrays handed out before
     for key, val in kept.items():
         assert np.array_equal(info[key], val), key
+    clone = pickle.loads(pickle.dumps(vec))  # the shared `_key` masks stay read-only
+    _, _, _, _, cinfo = clone.step(np.zeros((3, 1)))
+    assert cinfo["_q"].all() and not cinfo["_q"].flags.writeable
 
 
 def test_zero_residual_equals_reference_policy():

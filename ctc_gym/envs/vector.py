@@ -25,23 +25,25 @@ from .core import (
 
 @njit(cache=True)
 def _take_actions(a, out, clipped):
-    """Clip the (B, l) actions to [-1, 1] into ``out``, flag clipped rows; returns the number of
-    rows with a non-finite entry (then the step must be refused)."""
+    """Clip the (B, l) actions to [-1, 1] into ``out`` and flag the clipped rows; if a row has a
+    non-finite entry, write nothing and return the number of such rows (the step is refused)."""
     bad = 0
     for b in range(a.shape[0]):
+        for j in range(a.shape[1]):
+            if not np.isfinite(a[b, j]):
+                bad += 1
+                break
+    if bad:
+        return bad
+    for b in range(a.shape[0]):
         c = False
-        ok = True
         for j in range(a.shape[1]):
             x = a[b, j]
-            if not np.isfinite(x):
-                ok = False
             y = min(max(x, -1.0), 1.0)
             c = c or y != x
             out[b, j] = y
         clipped[b] = c
-        if not ok:
-            bad += 1
-    return bad
+    return 0
 
 
 @njit(cache=True)
@@ -178,6 +180,10 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
             keys.append(("newton_residual", o + l))
             o += l + 1
         return o, keys
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._all_true.setflags(write=False)  # pickling does not keep the flag of the shared mask
 
     def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
