@@ -348,9 +348,7 @@ class SimBatch:
         n, m, l = nom.n, nom.m, nom.l  # noqa: E741
         self.n, self.m, self.l = n, m, l
         self.d = len(nom.derived_names)
-        self.pk = plant_kernels(pm.kernels, n, m, l)
-        self.ck = controller_kernels(nom.kernels, nom.controlled, n, m)
-        self.ek = K.env_kernels(nom.kernels, self.pk, self.ck, nom.controlled, nom.n, len(nom.derived_names))
+        self._compile()
         B = num
         f = np.zeros
         self.q, self.v = f((B, n)), f((B, n))
@@ -403,6 +401,11 @@ class SimBatch:
         self.__dict__.update(state)
         # ids change across pickling: re-key the table slots by the unpickled entries
         self.slot_of = {id(e): (s, e) for s, e in self.slot_of.values()}
+        self._compile()
+
+    def _compile(self) -> None:
+        """The plant, controller and environment kernels of this batch's models (compiled once per
+        model kind, then from numba's cache)."""
         nom, pm = self.opts.nominal, self.opts.plant_model
         self.pk = plant_kernels(pm.kernels, pm.n, pm.m, pm.l)
         self.ck = controller_kernels(nom.kernels, nom.controlled, nom.n, nom.m)

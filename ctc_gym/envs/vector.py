@@ -142,18 +142,17 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         self.obs_slices = observation_slices(opts)
         self._rngs: list[np.random.Generator] | None = None
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
-        self._all = np.ones(self.num_envs, dtype=bool)
         self._all_true = np.ones(self.num_envs, dtype=bool)
         self._all_true.setflags(write=False)
         self._clipped = np.zeros(self.num_envs, dtype=bool)
         self._err_cols, self._ref_cols = info_columns(opts.nominal)
-        self._force_ref_cols = layout(opts.nominal)["force_ref"]
+        fref = layout(opts.nominal)["force_ref"]
         self._info_rows, self._info_keys = self._info_layout()
         self._masks: dict[tuple[bool, bool], dict[str, np.ndarray]] = {}
         self._info_args = (
             np.array([(c, col) for _, c, col in self._err_cols], dtype=np.int64).reshape(-1, 2),
             np.array([col for _, col in self._ref_cols], dtype=np.int64),
-            np.arange(self._force_ref_cols.start, self._force_ref_cols.stop, dtype=np.int64),
+            np.arange(fref.start, fref.stop, dtype=np.int64),
         )
         self._renderer = None
 
@@ -200,7 +199,7 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
             self._sim.reset_env(i, self._rngs[i], traj)
         self._autoreset[:] = False
         self._clipped = np.zeros(self.num_envs, dtype=bool)
-        return self._sim.obs.copy(), self._infos(self._all, reset=True)
+        return self._sim.obs.copy(), self._infos(None)
 
     def step(self, actions):
         sim = self._sim
@@ -224,7 +223,7 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         _end_step(
             active, sim.rew, sim.term, sim.kstep, self._limit, rewards, terminated, truncated, self._autoreset
         )
-        infos = self._infos(active, terminated=terminated)
+        infos = self._infos(terminated)
         return sim.obs.copy(), rewards, terminated, truncated, infos
 
     def reset_done(self, mask: np.ndarray) -> np.ndarray:
@@ -236,9 +235,9 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
             self._autoreset[i] = False
         return self._sim.obs.copy()
 
-    def _infos(
-        self, active: np.ndarray, reset: bool = False, terminated: np.ndarray | None = None
-    ) -> dict[str, Any]:
+    def _infos(self, terminated: np.ndarray | None) -> dict[str, Any]:
+        """The info of a step that ended the sub-envs in ``terminated``, or of a reset (None)."""
+        reset = terminated is None
         sim = self._sim
         B = self.num_envs
         blk = np.empty((B, self._info_rows))
@@ -266,13 +265,12 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
             info["newton_converged"] = sim.stats[:, 3] > 0
         if not reset:
             info["action_clipped"] = self._clipped
-            ended = terminated if terminated is not None else (sim.term != 0) & active
-            if ended.any():
+            if terminated.any():
                 reasons = np.full(B, None, dtype=object)
-                for i in np.flatnonzero(ended):
+                for i in np.flatnonzero(terminated):
                     reasons[i] = TERMINATION_REASONS[int(sim.term[i])]
                 info["termination_reason"] = reasons
-                info["_termination_reason"] = ended.copy()
+                info["_termination_reason"] = terminated.copy()
         kind = (reset, "termination_reason" in info)  # what the keys depend on
         masks = self._masks.get(kind)
         if masks is None:
