@@ -7,7 +7,8 @@ With no arguments: every scenario in configs/scenarios/, the baselines ``zero`` 
 ``ctc`` (the paper's controller), ``lqr`` (LQR tracking of the analytical trajectory, see
 baselines/lqr.py) and every shipped agent in baselines/models/, on held-out seeds
 (S = 100000 upwards: never used in training or model selection). Writes DIR/results.json,
-DIR/results.md (scenario × policy table of the primary score, RMS x2 error in mm),
+DIR/results.md (scenario × policy tables of the primary score, RMS x2 error in mm, and of the
+peak force and its largest deviation from the analytical force, in N),
 DIR/<scenario>.png (payload error and force of each policy, first episode, with the analytical
 force) and DIR/summary.png.
 """
@@ -111,6 +112,32 @@ def results_table(rows: list[dict[str, Any]]) -> str:
             spread = m["std"] > 1e-6 * abs(m["mean"])
             txt = f"{m['mean']:.3g} ± {m['std']:.2g}" if spread else f"{m['mean']:.3g}"
             vals.append(f"**{txt}**" if m["mean"] == best else txt)
+        lines.append(f"| {s} | " + " | ".join(vals) + " |")
+    return "\n".join(lines) + "\n\n" + force_table(rows)
+
+
+def force_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown table scenario × policy of the peak applied force and its largest deviation from
+    the analytical force, each the worst over episodes: a force spike shows here even where the
+    RMS payload error looks fine."""
+    scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
+    policies = list(dict.fromkeys(r["policy"] for r in rows))
+    cell = {(r["scenario"], r["policy"]): r["metrics"] for r in rows}
+    lines = [
+        "Peak force max |F_applied| / largest deviation max |F_applied − F_ref| [N] (worst of the "
+        "episodes; F_ref is the analytical force of the simulated plant)",
+        "",
+        "| scenario | " + " | ".join(policies) + " |",
+        "|---" * (len(policies) + 1) + "|",
+    ]
+    for s in scenarios:
+        vals = []
+        for p in policies:
+            m = cell.get((s, p))
+            if m is None:
+                vals.append("—")
+                continue
+            vals.append(f"{m['max_force_N']['max']:.3g} / {m['max_force_error_N']['max']:.3g}")
         lines.append(f"| {s} | " + " | ".join(vals) + " |")
     return "\n".join(lines) + "\n"
 

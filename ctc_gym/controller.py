@@ -89,6 +89,8 @@ _KERNEL_NAMES = (
     "full_jacobian",
     "step",
     "step_batch",
+    "_projector",
+    "_max_abs",
     "reset",
 )
 _CACHE: dict[tuple, ControllerKernels] = {}
@@ -555,20 +557,105 @@ def step_batch(
         )
 
 
-def reset(w, w_prev, qu_prev, yu_prev, qm, vm, h):
-    """Initialise from a measurement only: desired state one step back along q̇, u = λ = 0, and
-    no motion of the solution yet (w_prev = [w, w]: the first step starts from w itself)."""
+def _projector(qd, p, minv, jac, a, wg, piv):
+    """At qᵈ: jac = Φ_q(qᵈ) (m, n), wg = W⁻¹Gᵀ (n − l, m) and the LU factors of a = G W⁻¹Gᵀ (m, m),
+    where G = Φ_q S_u and W⁻¹ = S_uᵀ M⁻¹ S_u (the mass-weighted metric on q_u). False if a is
+    singular (the constraints cannot be met by moving q_u alone)."""
+    phi_q_f(qd, p, jac)
+    for i in range(NU):
+        for k in range(M):
+            s = 0.0
+            for j in range(NU):
+                s += minv[UIDX[i], UIDX[j]] * jac[k, UIDX[j]]
+            wg[i, k] = s
+    for k in range(M):
+        for r in range(M):
+            s = 0.0
+            for i in range(NU):
+                s += jac[k, UIDX[i]] * wg[i, r]
+            a[k, r] = s
+    return lu_factor(a, piv, M)
+
+
+def _max_abs(x, size):
+    r = 0.0
+    for i in range(size):
+        v = abs(x[i])
+        if not v <= r:  # NaN-safe max
+            r = v
+    return r
+
+
+def reset(w, w_prev, qu_prev, yu_prev, qm, vm, yc, p, minv, h, tol, max_iter, ws, wm, iws):
+    """Initialise the controller's memory from a measurement q, q̇ (``qm``, ``vm``) and the desired
+    controlled coordinates at t_0 (``yc`` (3, l): q_cᵈ, y_cᵈ, ẏ_cᵈ), consistently with the
+    controller's *own* model.
+
+    The desired state at t_0 is the measured one with q_cᵈ, y_cᵈ put in, made consistent with the
+    model's constraints: q_u is projected onto φ(qᵈ) = 0 (Gauss–Newton, least change in the
+    mass-weighted metric W⁻¹ = S_uᵀM⁻¹S_u) and then y_u onto Φ_q(qᵈ) yᵈ = 0. A state that meets
+    them to ``tol`` is taken as it is. This matters under model mismatch: a plant whose rope is
+    longer than the model's is measured off the model's constraint, and a desired state started
+    there must jump back onto it in one step — a kilonewton force. Then the previous desired
+    state is one period back along yᵈ, u = λ = 0, and no motion of the solution yet
+    (w_prev = [w, w]: the first step starts from w itself).
+
+    Returns the number of projection iterations, or −1 if the measurement is not finite or the
+    constraints cannot be met (nothing is usable then). ``ws``, ``wm``, ``iws``: the scratch of
+    :func:`step`.
+    """
+    n = N
+    qd, o = take(ws, 0, n)
+    yd, o = take(ws, o, n)
+    ph, o = take(ws, o, M)
+    jac, s = take2(wm, 0, M, n)
+    a, s = take2(wm, s, M, M)
+    wg, s = take2(wm, s, NU, M)
+    for i in range(NU):
+        qu_prev[i] = qm[UIDX[i]]
+        yu_prev[i] = vm[UIDX[i]]
+    finite = True
+    for i in range(n):
+        finite = finite and np.isfinite(qm[i]) and np.isfinite(vm[i])
+    for r in range(2):
+        for i in range(NC):
+            finite = finite and np.isfinite(yc[r, i])
+    if not finite:
+        return -1
+    it = 0
+    while True:  # positions: φ(S_c q_cᵈ + S_u q_u) = 0
+        assemble(yc[0], qu_prev, qd)
+        phi_f(qd, p, ph)
+        res = _max_abs(ph, M)
+        if res <= tol:
+            break
+        if it >= max_iter or not np.isfinite(res) or not _projector(qd, p, minv, jac, a, wg, iws):
+            return -1
+        lu_solve(a, iws, ph, M)
+        for i in range(NU):
+            for k in range(M):
+                qu_prev[i] -= wg[i, k] * ph[k]
+        it += 1
+    assemble(yc[1], yu_prev, yd)  # velocities: Φ_q(qᵈ) yᵈ = 0, linear in y_u
+    phi_q_f(qd, p, jac)
+    mv(jac, yd, ph, M, n)
+    if _max_abs(ph, M) > tol:
+        if not _projector(qd, p, minv, jac, a, wg, iws):
+            return -1
+        lu_solve(a, iws, ph, M)
+        for i in range(NU):
+            for k in range(M):
+                yu_prev[i] -= wg[i, k] * ph[k]
     w[:] = 0.0
     for i in range(NU):
-        ui = UIDX[i]
-        qu_prev[i] = qm[ui] - h * vm[ui]
-        yu_prev[i] = vm[ui]
-        w[i] = vm[ui]
+        qu_prev[i] = qu_prev[i] - h * yu_prev[i]
+        w[i] = yu_prev[i]
     nw = NU + NC + M
     for i in range(nw):
         w_prev[i] = w[i]
         w_prev[nw + i] = w[i]
     w_prev[2 * nw] = 1.0
+    return it
 
 
 class ComputedTorqueController:
@@ -626,15 +713,59 @@ class ComputedTorqueController:
         self._u_slice = slice(n - l, n)
 
     # ------------------------------------------------------------------ state
-    def reset(self, q: np.ndarray, qdot: np.ndarray) -> None:
-        """Start a new run from the measured state q, q̇ (each (n,)): the previous desired state is
-        taken one period back along q̇, and the Newton guess for u and λ is zero."""
+    def reset(self, q: np.ndarray, qdot: np.ndarray, desired: np.ndarray | None = None) -> None:
+        """Start a new run from the measured state q, q̇ (each (n,)).
+
+        The controller's memory (its desired state) starts at the measurement made consistent
+        with the controller's own model: the controlled coordinates at ``desired`` (a (3, l)
+        array as in :meth:`step`; None takes the measured ones), the rest projected onto the
+        model's constraints φ(qᵈ) = 0, Φ_q qᵈ' = 0. So a plant that differs from the model (a
+        longer rope, say) cannot make the first step jump. The previous desired state is taken
+        one period back, and the Newton guess for u and λ is zero.
+
+        Raises ``ValueError`` if the inputs are not finite or the constraints cannot be met.
+        """
         q, v = self._measurement(q, qdot)
-        self._k.reset(self._w, self._w_prev, self._qu_prev, self._yu_prev, q, v, self.h)
+        if desired is None:
+            yc = np.zeros((3, self.model.l))
+            yc[0], yc[1] = q[list(self.model.controlled)], v[list(self.model.controlled)]
+        else:
+            yc = self._desired(desired)
+        it = self._k.reset(
+            self._w,
+            self._w_prev,
+            self._qu_prev,
+            self._yu_prev,
+            q,
+            v,
+            yc,
+            self._p,
+            self._minv,
+            self.h,
+            self.tol_residual,
+            self.max_iterations,
+            self._ws,
+            self._wm,
+            self._iws,
+        )
+        if it < 0:
+            self._is_reset = False
+            raise ValueError(
+                "reset: q, qdot and desired must be finite, and the controlled coordinates must "
+                "admit a state on the model's constraints"
+            )
         self._qdes[:] = np.nan
         self._ydes[:] = np.nan
         self._stats[:] = 0.0
         self._is_reset = True
+
+    def _desired(self, desired: np.ndarray) -> np.ndarray:
+        yc = np.ascontiguousarray(desired, dtype=np.float64)
+        if yc.shape != self._yc.shape:
+            if yc.shape == (3,) and self.model.l == 1:
+                return yc.reshape(3, 1)
+            raise ValueError(f"desired must have shape {self._yc.shape}; got {yc.shape}")
+        return yc
 
     def step(self, q: np.ndarray, qdot: np.ndarray, desired: np.ndarray) -> np.ndarray:
         """One control step at t_k.
@@ -651,14 +782,9 @@ class ComputedTorqueController:
             raise RuntimeError("call reset(q, qdot) before the first step")
         q = np.ascontiguousarray(q, dtype=np.float64)
         v = np.ascontiguousarray(qdot, dtype=np.float64)
-        yc = np.ascontiguousarray(desired, dtype=np.float64)
         if q.shape != self._n_shape or v.shape != self._n_shape:
             raise ValueError(f"q and qdot must each have shape {self._n_shape}; got {q.shape}, {v.shape}")
-        if yc.shape != self._yc.shape:
-            if yc.shape == (3,) and self.model.l == 1:
-                yc = yc.reshape(3, 1)
-            else:
-                raise ValueError(f"desired must have shape {self._yc.shape}; got {yc.shape}")
+        yc = self._desired(desired)
         self._k.step(
             self._w,
             self._w_prev,

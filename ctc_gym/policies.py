@@ -22,8 +22,9 @@ class ComputedTorquePolicy:
     observation (obs_dim,) or a batch (B, obs_dim) and returns ``(action, state)``. The
     controller's memory (its previous desired state, its last three Newton solutions) travels
     in ``state``, an array (B, S); rows with ``episode_start`` (or every row when ``state`` is
-    None) restart from the measurement in the observation, exactly as the residual env's internal
-    controller does, so the actions equal that controller's force to rounding.
+    None) restart from the measurement in the observation, made consistent with the nominal
+    model's constraints (see :meth:`ComputedTorqueController.reset`), exactly as the residual
+    env's internal controller does, so the actions equal that controller's force to rounding.
     """
 
     def __init__(self, env: Any) -> None:
@@ -91,8 +92,26 @@ class ComputedTorquePolicy:
             w_prev = row[self.nw : o]
             qu_prev = row[o : o + self.nu]
             yu_prev = row[o + self.nu :]
-            if starts[b]:
-                self._k.reset(w, w_prev, qu_prev, yu_prev, q, v, opts.h)
+            if starts[b]:  # memory from the measurement, made consistent with the nominal model
+                ok = self._k.reset(
+                    w,
+                    w_prev,
+                    qu_prev,
+                    yu_prev,
+                    q,
+                    v,
+                    yc,
+                    self._p,
+                    self._minv,
+                    opts.h,
+                    opts.tol_residual,
+                    opts.max_iterations,
+                    self._ws,
+                    self._wm,
+                    self._iws,
+                )
+                if ok < 0:
+                    raise ValueError(f"observation {b} cannot start the controller: {obs[b]!r}")
             self._k.step(
                 w,
                 w_prev,

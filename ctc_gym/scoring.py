@@ -14,13 +14,16 @@ metric                         definition
 ``max_psi_error_mrad``         max |ψ − ψᵃⁿ|
 ``rms_force_error_N``          RMS of F_applied − F1ᵃⁿ
 ``max_force_error_N``          max |F_applied − F1ᵃⁿ|
+``max_force_N``                max |F_applied| (a spike shows here even when the RMS errors look fine)
 ``effort_N2s``                 ∫ F_applied² dt (rectangle rule over the held forces)
 ``saturated_fraction``         fraction of steps in which the force was clipped
 ``max_constraint_residual_m``  max rope-length residual of the plant
 ``steps``                      number of steps scored (an episode may end early)
 =============================  ======================================================
 
-Lower is better for all but ``steps``. :func:`summarize` gives mean and std over episodes.
+With several inputs, force errors, peaks and effort use the Euclidean norm over the inputs.
+Lower is better for all but ``steps``. :func:`summarize` gives mean, std and the worst (largest)
+value over episodes.
 """
 
 from __future__ import annotations
@@ -41,6 +44,7 @@ METRICS = (
     "max_psi_error_mrad",
     "rms_force_error_N",
     "max_force_error_N",
+    "max_force_N",
     "effort_N2s",
     "saturated_fraction",
     "max_constraint_residual_m",
@@ -90,6 +94,7 @@ def general_metrics(
     df = np.linalg.norm(f - fr, axis=1)
     out["rms_force_error_N"] = _rms(df)
     out["max_force_error_N"] = _max(df)
+    out["max_force_N"] = _max(np.linalg.norm(f, axis=1))
     out["effort_N2s"] = float(np.sum(f * f) * h)
     sat = np.asarray(saturated, dtype=bool).reshape(-1)
     out["saturated_fraction"] = float(np.mean(sat)) if sat.size else 0.0
@@ -132,13 +137,13 @@ def episode_metrics(
 
 
 def summarize(per_episode: list[dict[str, float]]) -> dict[str, dict[str, float]]:
-    """{metric: {"mean", "std"}} over episodes (population std; 0 for one episode)."""
+    """{metric: {"mean", "std", "max"}} over episodes (population std; 0 for one episode)."""
     if not per_episode:
         raise ValueError("no episodes to summarize")
     out: dict[str, dict[str, float]] = {}
     for key in per_episode[0]:
         vals = np.array([ep[key] for ep in per_episode], dtype=np.float64)
-        out[key] = {"mean": float(np.mean(vals)), "std": float(np.std(vals))}
+        out[key] = {"mean": float(np.mean(vals)), "std": float(np.std(vals)), "max": float(np.max(vals))}
     return out
 
 

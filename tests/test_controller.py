@@ -84,3 +84,44 @@ def test_step_before_reset_and_bad_desired_raise(model):
 def test_bad_controller_arguments_raise(model, kwargs, field):
     with pytest.raises(ValueError, match=field):
         ComputedTorqueController(model, **kwargs)
+
+
+def test_reset_puts_the_memory_on_the_models_constraint(model):
+    """A measurement off the model's constraint (a plant with a 10 % longer rope) starts the
+    desired state on it: φ(qᵈ) = 0 and Φ_q yᵈ = 0 at t_0, with x2ᵈ, ẋ2ᵈ as asked."""
+    h = 0.01
+    ctrl = ComputedTorqueController(model, h=h)
+    psi, L_plant = 0.1, 1.1
+    q = np.array([0.2, 0.2 + L_plant * np.sin(psi), -L_plant * np.cos(psi)])
+    v = np.array([0.3, 0.3 + 0.5 * L_plant * np.cos(psi), 0.5 * L_plant * np.sin(psi)])
+    desired = np.array([q[1] + 0.01, v[1], 0.0])
+    ctrl.reset(q, v, desired)
+    yu = ctrl._yu_prev
+    qu = ctrl._qu_prev + h * yu  # the desired state at t_0
+    qd = np.array([qu[0], desired[0], qu[1]])
+    yd = np.array([yu[0], desired[1], yu[1]])
+    assert abs(0.5 * ((qd[1] - qd[0]) ** 2 + qd[2] ** 2 - model.L**2)) <= 1e-9
+    assert abs(np.array([qd[0] - qd[1], qd[1] - qd[0], qd[2]]) @ yd) <= 1e-9
+    # A payload hanging at rest on the longer rope, asked to stay: the first force is the small
+    # PD pull towards the measurement, not the kilonewtons of a desired state jumping 10 cm.
+    q = np.array([0.2, 0.2, -L_plant])
+    ctrl.reset(q, np.zeros(3), np.array([0.2, 0.0, 0.0]))
+    u = ctrl.step(q, np.zeros(3), np.array([0.2, 0.0, 0.0]))
+    assert ctrl.converged and abs(u[0]) < 1e-6
+
+
+def test_reset_keeps_a_consistent_measurement_as_it_is(model):
+    h = 0.01
+    ctrl = ComputedTorqueController(model, h=h)
+    psi, w = 0.1, 0.5
+    q = np.array([0.2, 0.2 + np.sin(psi), -np.cos(psi)])
+    v = np.array([0.3, 0.3 + np.cos(psi) * w, np.sin(psi) * w])
+    ctrl.reset(q, v, np.array([q[1], v[1], 0.0]))
+    assert np.array_equal(ctrl._qu_prev, q[[0, 2]] - h * v[[0, 2]])
+    assert np.array_equal(ctrl._yu_prev, v[[0, 2]])
+    ctrl.reset(q, v)  # desired None: the measured controlled coordinates
+    assert np.array_equal(ctrl._qu_prev, q[[0, 2]] - h * v[[0, 2]])
+    with pytest.raises(ValueError, match="finite"):
+        ctrl.reset(q, v, np.array([np.nan, 0.0, 0.0]))
+    with pytest.raises(RuntimeError, match="reset"):  # a refused reset leaves no usable memory
+        ctrl.step(q, v, np.array([q[1], v[1], 0.0]))

@@ -465,7 +465,30 @@ class SimBatch:
         )[0]
         mq = self.q[b] + (self.noise[b, 0, : self.n] if self.noise_on else 0.0)
         mv = self.v[b] + (self.noise[b, 0, self.n :] if self.noise_on else 0.0)
-        self.ck.reset(self.w[b], self.w_prev[b], self.qu_prev[b], self.yu_prev[b], mq, mv, opts.h)
+        lay = layout(opts.nominal)
+        row = entry["table"][0]
+        yc = np.ascontiguousarray(np.stack([row[lay["pos"]], row[lay["vel"]], row[lay["acc"]]]))
+        # The controller's memory starts from the measurement made consistent with its own model
+        # (a plant with another rope length is measured off the model's constraint).
+        ok = self.ck.reset(
+            self.w[b],
+            self.w_prev[b],
+            self.qu_prev[b],
+            self.yu_prev[b],
+            mq,
+            mv,
+            yc,
+            self.pn,
+            self.minvn,
+            opts.h,
+            opts.tol_residual,
+            opts.max_iterations,
+            self.cws[0],
+            self.cwm[0],
+            self.ciws[0],
+        )
+        if ok < 0:
+            raise RuntimeError("the controller cannot start from the initial measurement")
         self.stats[b] = 0.0
         ok = self.ek.observe_one(
             b,
