@@ -29,7 +29,7 @@ PLANTS = [{"L": 0.9}, {"L": 0.95}, {"L": 0.98}, {"L": 1.02}, {"L": 1.1}, {"m1": 
 
 
 def _plant_rhs(s, t, m1, m2, L, F):
-    x1d, psi, v1, w = s[0], s[1], s[2], s[3]
+    psi, v1, w = s[1], s[2], s[3]
     c, sn = np.cos(psi), np.sin(psi)
     a = np.array([[m1 + m2, m2 * L * c], [m2 * L * c, m2 * L * L]])
     b = np.array([F + m2 * L * sn * w * w, -m2 * G * L * sn])
@@ -138,8 +138,9 @@ def plant_runs(request):
 def test_mismatched_plant_matches_an_independent_closed_loop(plant_runs, residual):
     plant, ind = plant_runs
     ours = env_closed_loop(plant, residual)
-    # The two start the controller's memory differently (ours: the measurement projected onto the
-    # nominal constraint; the yardstick: the nominal reference), so they agree to about 1e-5 relative, not to the bit.
+    # The two start the controller's memory differently (ours: the measurement projected onto
+    # the nominal constraint; the yardstick: the nominal reference): they agree to about 1e-5
+    # relative, not to the bit.
     for key in ("max_force", "max_error", "rms_error"):
         assert ours[key] == pytest.approx(ind[key], rel=1e-4), (key, ours[key], ind[key])
     # No force spike: within 3 % of the simulated plant's own analytical reference force.
