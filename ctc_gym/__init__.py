@@ -7,7 +7,7 @@ Importing the package registers the Gymnasium environments ``CartPoleNatCoord-v0
 
 from gymnasium.envs.registration import register, registry
 
-__version__ = "0.1.0"
+__version__ = "0.1.1"
 
 #: Control steps of the default 15 s task at h = 0.01 s.
 _DEFAULT_STEPS = 1500

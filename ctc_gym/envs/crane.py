@@ -68,7 +68,10 @@ class CraneHoistNatCoordEnv(CartPoleNatCoordEnv):
 
     ## Version History
 
-    - v0: initial version.
+    - v0: initial version. In ctc-gym 0.1.1 the internal controller's desired state starts on
+      the nominal model's constraints (a fix: before, a plant with another rope length got
+      kilonewton forces); episodes with a plant mismatch in the rope or sensor noise differ from
+      0.1.0, nominal episodes are bit for bit the same.
     """
 
     _system = "crane_hoist"
