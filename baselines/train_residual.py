@@ -188,7 +188,7 @@ class _Trainer:
         from stable_baselines3.common.logger import configure
         from stable_baselines3.common.vec_env import VecNormalize
 
-        torch.set_num_threads(1)  # steady when other runs share the cores (DESIGN.md)
+        torch.set_num_threads(1)  # steady when other runs share the cores
         numba.set_num_threads(1)  # the env batch is small: one thread (see SimBatch.step_all)
         args, out, hp = self.args, self.out, self.hp
         ckpt_dir = out / "checkpoints"

@@ -9,9 +9,6 @@ from gymnasium.envs.registration import register, registry
 
 __version__ = "0.1.1"
 
-#: Control steps of the default 15 s task at h = 0.01 s.
-_DEFAULT_STEPS = 1500
-
 for _id, _entry, _vec in (
     ("CartPoleNatCoord-v0", "ctc_gym.envs.cartpole:CartPoleNatCoordEnv", "ctc_gym.envs.vector:make_vector"),
     (
@@ -31,4 +28,7 @@ for _id, _entry, _vec in (
     ),
 ):
     if _id not in registry:
-        register(id=_id, entry_point=_entry, vector_entry_point=_vec, max_episode_steps=_DEFAULT_STEPS)
+        # No max_episode_steps: the env truncates itself at t = duration, whose step count
+        # depends on its own arguments (trajectory duration, controller.h); a fixed count here
+        # would cut longer episodes short.
+        register(id=_id, entry_point=_entry, vector_entry_point=_vec)

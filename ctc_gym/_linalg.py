@@ -142,7 +142,7 @@ def svd_solve(a: np.ndarray, b: np.ndarray, v: np.ndarray, x: np.ndarray) -> Non
     """Minimum-norm least-squares solution ``x`` of ``a x = b`` by a one-sided Jacobi SVD.
 
     ``a`` (n, n) is overwritten (its columns become U Σ), ``v`` (n, n) is scratch (it becomes V).
-    Only singular values below n·eps·σ_max (numerically zero) are dropped: PAPER_NOTES point 5,
+    Only singular values below n·eps·σ_max (numerically zero) are dropped: docs/paper_notes.md note 5,
     truncating more is unsafe because the small singular values of the controller's Jacobian
     are physical. Allocates nothing.
     """

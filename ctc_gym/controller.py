@@ -1,6 +1,6 @@
 """The backward-Euler computed-torque controller of the paper (eqs. (9) and (16)-(21)).
 
-The desired motion obeys the model with the PD terms inside it (eq. (9), PAPER_NOTES point 9):
+The desired motion obeys the model with the PD terms inside it (eq. (9), docs/paper_notes.md note 9):
 
     M ÿᵈ + Φ_qᵀ(qᵈ) λ = Q(qᵈ, yᵈ) + H(qᵈ) u − K_P (qᵈ − q) − K_D (yᵈ − q̇),   φ(qᵈ) = 0,
 
@@ -19,12 +19,12 @@ Implementation notes
   :func:`full_jacobian` give eqs. (20)-(21) as printed, for tests and diagnostics.
 * Each iteration factorises the reduced Jacobian by LU with partial pivoting; only if that fails
   (a zero pivot) is an SVD least-squares solve used, and the step is flagged ``svd_used``
-  (PAPER_NOTES point 5: truncating small singular values is unsafe here).
+  (docs/paper_notes.md note 5: truncating small singular values is unsafe here).
 * Newton stops when both the residual max|F| <= ``tol_residual`` and the relative step
-  max|Δw_i|/(1 + |w_i|) <= ``tol_step`` (PAPER_NOTES point 3). If it has not converged after
+  max|Δw_i|/(1 + |w_i|) <= ``tol_step`` (note 3). If it has not converged after
   ``max_iterations``, the iterate with the smallest residual is kept (the previous step's solution
   if no iterate is finite) and ``converged`` is False: the output is never NaN.
-* Timing is causal (PAPER_NOTES point 6): at t_k the measured q(t_k), q̇(t_k) enter the PD terms
+* Timing is causal (note 6): at t_k the measured q(t_k), q̇(t_k) enter the PD terms
   of the step that solves for the desired state at t_k, and the resulting u_k is held over
   [t_k, t_k + h].
 """

@@ -3,18 +3,18 @@
     [ M    Φ_qᵀ ] [ q̈ ]   [ Q(q, q̇) + H(q) u                      ]
     [ Φ_q  0    ] [ λ  ] = [ −Φ̇_q q̇ − 2α Φ_q q̇ − β² φ(q)           ]          eq. (25)
 
-(``Q`` in eq. (25) is the applied generalised force including the input, PAPER_NOTES point 8.)
+(``Q`` in eq. (25) is the applied generalised force including the input: docs/paper_notes.md note 8.)
 The m x m Schur complement Φ_q M⁻¹ Φ_qᵀ is solved for λ, then q̈ = M⁻¹(Q + H u − Φ_qᵀ λ). Over one
 control period h the input is held constant (zero-order hold) and the state is advanced by
 ``substeps`` classical RK4 steps; two already agree with a hundred to ~1e-10 m over the paper's
-15 s run (DESIGN.md). The kernels work for any :class:`~ctc_gym.models.NatCoordModel`.
+15 s run. The kernels work for any :class:`~ctc_gym.models.NatCoordModel`.
 """
 
 from __future__ import annotations
 
 import sys
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 import numpy as np
 from numba import prange
@@ -22,7 +22,7 @@ from numba import prange
 from . import _linalg
 from ._jit import source_tag, specialize
 from ._linalg import mm, mmt, mv, solve_inplace, take, take2
-from ._validation import non_negative, positive, positive_int
+from ._validation import non_negative, positive, positive_int, short_repr
 from .models.base import ModelKernels, NatCoordModel
 
 
@@ -353,17 +353,32 @@ def residuals(q, v, p, ws, wm, iws):
 
 
 def check_force_limit(
-    force_limit: float | list | np.ndarray | None, l: int, name: str = "force_limit"
+    force_limit: float | list | np.ndarray | None,
+    l: int,  # noqa: E741
+    name: str = "force_limit",
+    maximum: float = np.inf,
 ) -> np.ndarray:
-    """Force limits as an (l,) array, +inf where unbounded; ``None`` means unbounded."""
+    """Force limits as an (l,) array, +inf where unbounded; ``None`` means unbounded. A number
+    (or 0-d array) applies to every input; a list gives one limit per input (None: unbounded).
+    Each limit must be > 0 and at most ``maximum`` [N]."""
+
+    def one(label: str, v: Any) -> float:
+        f = positive(label, v)
+        if f > maximum:
+            raise ValueError(f"{label} must be in (0, {maximum:g}] N or null; got {f:g}")
+        return f
+
     if force_limit is None:
         return np.full(l, np.inf)
-    if np.isscalar(force_limit):
-        return np.full(l, positive(name, force_limit))
-    vals = list(force_limit)
-    if len(vals) != l:
-        raise ValueError(f"{name} must be null, a number or a list of {l} numbers; got {force_limit!r}")
-    return np.array([np.inf if v is None else positive(f"{name}[{i}]", v) for i, v in enumerate(vals)])
+    if isinstance(force_limit, np.ndarray) and force_limit.ndim == 0:
+        force_limit = force_limit.item()
+    if np.isscalar(force_limit) and not isinstance(force_limit, (str, bytes)):
+        return np.full(l, one(name, force_limit))
+    if not isinstance(force_limit, (list, tuple, np.ndarray)) or len(force_limit) != l:
+        raise ValueError(
+            f"{name} must be null, a number or a list of {l} numbers; got {short_repr(force_limit)}"
+        )
+    return np.array([np.inf if v is None else one(f"{name}[{i}]", v) for i, v in enumerate(force_limit)])
 
 
 class Plant:

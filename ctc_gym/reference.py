@@ -12,7 +12,7 @@ along the payload's acceleration minus gravity:
     tan ψ = −ẍ2ᵈ / (g + z̈2),    z2 = −L cos ψ.                                         (*)
 
 As an ODE in ψ this is singular where ψ = 0 (the coefficient of ψ̈ is L sin²ψ) and has a fast
-pendulum mode of frequency ≈ √(g/L)/|ψ| (PAPER_NOTES point 7). Two solutions are provided:
+pendulum mode of frequency ≈ √(g/L)/|ψ| (docs/paper_notes.md note 7). Two solutions are provided:
 
 * :func:`solve_reference` — the **exact, oscillation-free** solution used for scoring. It iterates
   (*) as a fixed point, ψ₀ = −atan(ẍ2ᵈ/g), ψ_{j+1} = −atan(ẍ2ᵈ/(g + z̈2[ψ_j])), pointwise in time
@@ -21,9 +21,9 @@ pendulum mode of frequency ≈ √(g/L)/|ψ| (PAPER_NOTES point 7). Two solution
   zero at ψ = 0. The series is asymptotic: its terms shrink like (L ψ² k²/g)^j for a move of
   steepness k, then grow again; the iterate with the smallest residual of eq. (27) is kept, and
   if that residual exceeds ``residual_tol`` the trajectory is refused with a ``ValueError`` (too
-  fast a move has no unique oscillation-free solution: PAPER_NOTES, "The analytical reference").
+  fast a move has no unique oscillation-free solution: docs/paper_notes.md, "The analytical reference").
 * :func:`epsilon_reference` — the paper's own method: integrate eq. (27) for x1 with the
-  coefficient c1 = cos ψ − 1/cos ψ of ẍ1 replaced by sign(c1)·max(|c1|, ε) (PAPER_NOTES point 1),
+  coefficient c1 = cos ψ − 1/cos ψ of ẍ1 replaced by sign(c1)·max(|c1|, ε) (note 1),
   from rest, and low-pass the resulting F1 with a zero-phase filter ("F1an.s"). For figures.
 """
 

@@ -34,7 +34,7 @@ def test_residual_of_eq27_by_independent_finite_differences(model, trajectory):
 
 
 def test_reference_peak_force_and_start_state(ref):
-    # PAPER_NOTES: the reference's peak force is 0.727 N (0.3554 N is 49 % of it).
+    # docs/paper_notes.md: the reference's peak force is 0.727 N (0.3554 N is 49 % of it).
     assert np.max(np.abs(ref.force)) == pytest.approx(0.727, abs=1e-3)
     assert abs(ref.psi[0]) < 1e-3 and ref.psi[0] < 0  # the payload lags the accelerating cart
     assert np.allclose(ref.lam[0], 9.81, atol=1e-4)  # hanging at rest: λ = m2 g / L
@@ -77,5 +77,5 @@ def test_epsilon_method_matches_exact_after_filtering(model, trajectory, ref):
     inner = (t >= 1.0) & (t <= 14.0)
     raw = np.max(np.abs(eps["force"] - ref.force)[inner])
     filt = np.max(np.abs(eps["force_filtered"] - ref.force)[inner])
-    assert raw > 1.0  # the permanent ripple the paper shows (PAPER_NOTES: about ±2 N)
+    assert raw > 1.0  # the permanent ripple the paper shows (docs/paper_notes.md: about ±2 N)
     assert filt < 1e-2  # ... and that a 3 Hz zero-phase low-pass removes

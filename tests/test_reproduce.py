@@ -36,7 +36,7 @@ def test_paper_fig3_unbounded(unbounded_run):
 def test_paper_fig4_saturated(saturated_run):
     m = saturated_run.metrics
     assert 0.090 <= m["max_abs_x2_error_m"] <= 0.110
-    assert m["final_abs_x2_error_m"] <= 5e-3  # recovers (PAPER_NOTES: 3.5 mm by t = 15 s)
+    assert m["final_abs_x2_error_m"] <= 5e-3  # recovers (docs/paper_notes.md: 3.5 mm by t = 15 s)
     assert np.max(np.abs(saturated_run.columns["F_applied"])) <= 0.3554 + 1e-15
     assert m["saturated_fraction"] > 0
 

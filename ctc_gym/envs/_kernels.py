@@ -26,7 +26,12 @@ from .._jit import source_tag, specialize
 # Bound per model by env_kernels().
 plant_step_f = ctrl_step_f = ctrl_reset_f = residuals_f = derived_f = None
 
-TERM_NONE, TERM_NONFINITE, TERM_CONSTRAINT, TERM_TRACKING = 0, 1, 2, 3
+TERM_NONE, TERM_NONFINITE, TERM_CONSTRAINT, TERM_TRACKING, TERM_BOUNDS = 0, 1, 2, 3, 4
+
+#: Bound of the observation entries: an episode whose observation would leave ±OBS_BOUND ends
+#: (TERM_BOUNDS), and the entries beyond it are clipped to it, so that every observation lies in
+#: the observation space.
+OBS_BOUND = 1e6
 
 #: Reward scales: a tracking error of TRACK_SCALE metres, a swing deviation of SWING_SCALE radians
 #: and an applied force of ``force_scale`` newtons each cost one unit times their weight.
@@ -363,6 +368,14 @@ def step_one(
         code = TERM_CONSTRAINT
     elif worst > max_err:
         code = TERM_TRACKING
+    ob = obs[b]
+    for i in range(ob.shape[0]):
+        if ob[i] > OBS_BOUND:
+            ob[i] = OBS_BOUND
+            code = TERM_BOUNDS if code == TERM_NONE else code
+        elif ob[i] < -OBS_BOUND:
+            ob[i] = -OBS_BOUND
+            code = TERM_BOUNDS if code == TERM_NONE else code
     term[b] = code
 
 

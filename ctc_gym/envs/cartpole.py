@@ -18,6 +18,7 @@ from .core import (
     observation_slices,
     observation_space,
     parse_options,
+    real_array,
     reset_trajectory,
 )
 
@@ -86,7 +87,9 @@ class CartPoleNatCoordEnv(gym.Env):
     ## Starting State
 
     The analytical reference's own state at t = 0 (consistent with the motion, projected onto the
-    constraint) — PAPER_NOTES "Default task"; starting from rest instead costs a 32 N force spike.
+    constraint; see docs/paper_notes.md, "The paper's task"): starting from rest instead costs a
+    32 N force spike. The internal controller's desired state starts on its own (nominal) model's
+    constraint (note 11 there), also when the simulated plant differs.
 
     ## Episode End
 
@@ -94,8 +97,10 @@ class CartPoleNatCoordEnv(gym.Env):
       `TimeLimit` wrapper.
     - Termination, with `info["termination_reason"]`: `"non_finite_state"`; `"constraint_violated"`
       when the rope-length residual exceeds `max_constraint_residual` (1e-3 m);
-      `"payload_off_path"` when |x2 − x2ᵈ| > `max_tracking_error` (1.0 m). Observations are never
-      NaN: on a non-finite state the last finite observation is returned.
+      `"payload_off_path"` when |x2 − x2ᵈ| > `max_tracking_error` (1.0 m);
+      `"observation_out_of_bounds"` when an entry would leave ±1e6 (it is clipped to the bound).
+      Observations are never NaN and always lie in the observation space: on a non-finite state
+      the last finite observation is returned.
 
     ## Arguments
 
@@ -125,7 +130,15 @@ class CartPoleNatCoordEnv(gym.Env):
 
     (*) one move drawn uniformly per reset from the ranges (defaults 0.5–1 m, 0.8–1.5 1/s, 4–8 s);
     ranges that include a move the analytical reference refuses raise at construction.
-    Every invalid argument raises `ValueError` naming it. `reset(options={"trajectory": {...}})`
+    Every number has a range, and a value outside it raises `ValueError` naming the argument and
+    the range: model masses 1e-3–1e4 kg, L 0.01–100 m, g 0.1–100 m/s², friction 0–1000;
+    `controller.h` 1e-4–0.1 s, at most 100,000 steps per episode (duration / h), tolerances
+    1e-15–1e-3, `max_iterations` ≤ 1000, gains |K| ≤ 1e6; `plant.alpha`, `beta` 0–1000,
+    `substeps` ≤ 1000; forces and scales up to 1e4 N; `actuator_delay_steps`, `preview_steps` ≤
+    1000, the preview at most the duration; `sensor_noise` ≤ 0.1 m and 1 m/s; reward weights
+    0–1000; `max_tracking_error` ≤ 100 m, `max_constraint_residual` ≤ 1 m (the constants are in
+    `ctc_gym.envs.core` and `ctc_gym.models.base`). Actions must be real numbers (complex,
+    string or object actions are refused). `reset(options={"trajectory": {...}})`
     sets the trajectory of one episode. All randomness comes from `self.np_random`.
 
     ## Vectorized environment
@@ -185,7 +198,7 @@ class CartPoleNatCoordEnv(gym.Env):
             a = float(action)
             vals = (a,)
         else:
-            arr = np.asarray(action, dtype=np.float64)
+            arr = real_array("action", action)
             if arr.size != l:
                 raise ValueError(f"action must have shape ({l},); got shape {arr.shape}")
             vals = tuple(float(x) for x in arr.reshape(-1))

@@ -11,7 +11,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from .._validation import finite_float, non_negative, positive, positive_int
+from .._validation import bounded_int, finite_float, in_range, short_repr
 from ..config import SYSTEMS
 from ..controller import STAT_CONVERGED, STAT_ITERATIONS, STAT_RESIDUAL, controller_kernels
 from ..controller import history_size as ctrl_history_size
@@ -26,6 +26,7 @@ TERMINATION_REASONS = {
     K.TERM_NONFINITE: "non_finite_state",
     K.TERM_CONSTRAINT: "constraint_violated",
     K.TERM_TRACKING: "payload_off_path",
+    K.TERM_BOUNDS: "observation_out_of_bounds",
 }
 
 _KNOWN_KWARGS = (
@@ -55,15 +56,34 @@ _RANDOM_KEYS = ("distance", "steepness", "center")
 #: Ranges used when ``randomize_trajectory=True``.
 DEFAULT_RANDOMIZATION = {"distance": (0.5, 1.0), "steepness": (0.8, 1.5), "center": (4.0, 8.0)}
 
+# Bounds of the numeric arguments (closed intervals), from physics and memory. Every accepted
+# number has one; a value outside is refused at construction with the range in the message.
+MAX_EPISODE_STEPS = 100_000  #: control steps per episode (duration / h)
+H_RANGE = (1e-4, 0.1)  #: controller.h [s]
+TOL_RANGE = (1e-15, 1e-3)  #: controller.tol_residual, controller.tol_step
+MAX_ITERATIONS = 1000  #: controller.max_iterations
+BAUMGARTE_RANGE = (0.0, 1e3)  #: plant.alpha, plant.beta [1/s]
+MAX_SUBSTEPS = 1000  #: plant.substeps
+FORCE_RANGE = (1e-6, 1e4)  #: force_limit, force_scale, residual_scale [N]
+MAX_DELAY_STEPS = 1000  #: actuator_delay_steps
+MAX_PREVIEW_STEPS = 1000  #: preview_steps
+POSITION_NOISE_MAX = 0.1  #: sensor_noise.position [m]: small against the geometry
+VELOCITY_NOISE_MAX = 1.0  #: sensor_noise.velocity [m/s]
+WEIGHT_RANGE = (0.0, 1e3)  #: reward_weights.*
+TRACKING_ERROR_RANGE = (1e-6, 100.0)  #: max_tracking_error [m]
+CONSTRAINT_RESIDUAL_RANGE = (1e-12, 1.0)  #: max_constraint_residual [m]
+MAX_NOISE_BYTES = 2 * 2**30  #: memory of one batch's sensor-noise table
+
 
 def _mapping(name: str, value: Any, allowed: set[str] | tuple[str, ...]) -> dict[str, Any]:
     if value is None:
         return {}
     if not isinstance(value, dict):
-        raise ValueError(f"{name} must be a mapping; got {value!r}")
+        raise ValueError(f"{name} must be a mapping; got {short_repr(value)}")
     unknown = set(value) - set(allowed)
     if unknown:
-        raise ValueError(f"unknown key(s) {sorted(unknown)} in {name}; allowed: {sorted(allowed)}")
+        shown = sorted(short_repr(k, 40) for k in unknown)
+        raise ValueError(f"unknown key(s) {shown} in {name}; allowed: {sorted(allowed)}")
     return dict(value)
 
 
@@ -111,8 +131,8 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
     if unknown:
         raise ValueError(f"unknown argument(s) {sorted(unknown)}; allowed: {sorted(_KNOWN_KWARGS)}")
     system = kwargs.get("system", "cartpole")
-    if system not in SYSTEMS:
-        raise ValueError(f"system must be one of {sorted(SYSTEMS)}; got {system!r}")
+    if not isinstance(system, str) or system not in SYSTEMS:
+        raise ValueError(f"system must be one of {sorted(SYSTEMS)}; got {short_repr(system)}")
     cls = SYSTEMS[system]
     model_kw = _mapping("model", kwargs.get("model"), cls.param_names)
     nominal = cls(**model_kw, prefix="model")
@@ -149,18 +169,24 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
 
     Kp = gain_matrix("controller.Kp", ctrl["Kp"], nominal.n, nominal.coordinate_names)
     Kd = gain_matrix("controller.Kd", ctrl["Kd"], nominal.n, nominal.coordinate_names)
-    h = positive("controller.h", ctrl["h"])
+    h = in_range("controller.h", ctrl["h"], *H_RANGE)
     plant = {"alpha": 5.0, "beta": 5.0, "substeps": 2}
     plant.update(_mapping("plant", kwargs.get("plant"), _PLANT_KEYS))
 
-    traj_raw = kwargs.get("trajectory")
-    if traj_raw is None or isinstance(traj_raw, dict):
-        trajectory = cls.trajectory_from_dict(traj_raw or {})
-    else:
-        trajectory = traj_raw
-    trajectory.time_grid(h)
+    trajectory = _trajectory("trajectory", kwargs.get("trajectory"), cls, None)
+    if trajectory.duration / h > MAX_EPISODE_STEPS + 0.5:  # before the time grid is allocated
+        raise ValueError(
+            f"trajectory.duration / controller.h must be at most {MAX_EPISODE_STEPS} steps; "
+            f"got {trajectory.duration:g} s / {h:g} s = {trajectory.duration / h:.6g}"
+        )
+    steps = trajectory.time_grid(h).size - 1
 
     randomize = kwargs.get("randomize_trajectory")
+    if randomize is not None and randomize is not False and not isinstance(randomize, (bool, dict)):
+        raise ValueError(
+            "randomize_trajectory must be None, True, False or a mapping of [low, high] ranges "
+            f"{list(_RANDOM_KEYS)}; got {short_repr(randomize)}"
+        )
     if randomize not in (None, False) and not isinstance(trajectory, ArctanTrajectory):
         raise ValueError(
             f"randomize_trajectory is only available for single-coordinate arctan "
@@ -168,7 +194,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         )
     if randomize is True:
         randomize = dict(DEFAULT_RANDOMIZATION)
-    elif randomize in (None, False):
+    elif randomize is None or randomize is False:
         randomize = None
     else:
         randomize = _mapping("randomize_trajectory", randomize, _RANDOM_KEYS)
@@ -176,7 +202,9 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         for key in _RANDOM_KEYS:
             rng = randomize.get(key, DEFAULT_RANDOMIZATION[key])
             if not isinstance(rng, (list, tuple)) or len(rng) != 2:
-                raise ValueError(f"randomize_trajectory.{key} must be a [low, high] pair; got {rng!r}")
+                raise ValueError(
+                    f"randomize_trajectory.{key} must be a [low, high] pair; got {short_repr(rng)}"
+                )
             lo = finite_float(f"randomize_trajectory.{key}[0]", rng[0])
             hi = finite_float(f"randomize_trajectory.{key}[1]", rng[1])
             if hi < lo:
@@ -186,31 +214,28 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
             raise ValueError("randomize_trajectory.steepness must be > 0")
         randomize = filled
 
-    delay = kwargs.get("actuator_delay_steps", 0)
-    if isinstance(delay, bool) or not isinstance(delay, (int, np.integer)) or delay < 0:
-        raise ValueError(f"actuator_delay_steps must be an integer >= 0; got {delay!r}")
+    delay = bounded_int("actuator_delay_steps", kwargs.get("actuator_delay_steps", 0), 0, MAX_DELAY_STEPS)
     noise = _mapping("sensor_noise", kwargs.get("sensor_noise"), ("position", "velocity"))
     weights = {"tracking": 1.0, "swing": 0.1, "effort": 0.01}
     weights.update(_mapping("reward_weights", kwargs.get("reward_weights"), tuple(weights)))
     for key, val in weights.items():
-        non_negative(f"reward_weights.{key}", val)
-    preview_steps = kwargs.get("preview_steps", 10)
-    if (
-        isinstance(preview_steps, bool)
-        or not isinstance(preview_steps, (int, np.integer))
-        or preview_steps < 0
-    ):
-        raise ValueError(f"preview_steps must be an integer >= 0; got {preview_steps!r}")
-    preview_dt = positive("preview_dt", kwargs.get("preview_dt", 0.1))
+        weights[key] = in_range(f"reward_weights.{key}", val, *WEIGHT_RANGE)
+    preview_steps = bounded_int("preview_steps", kwargs.get("preview_steps", 10), 0, MAX_PREVIEW_STEPS)
+    preview_dt = in_range("preview_dt", kwargs.get("preview_dt", 0.1), h, trajectory.duration)
     stride = preview_dt / h
     if abs(stride - round(stride)) > 1e-9 or round(stride) < 1:
         raise ValueError(
             f"preview_dt ({preview_dt:g} s) must be a positive multiple of controller.h ({h:g} s)"
         )
     offsets = np.arange(1, int(preview_steps) + 1, dtype=np.int64) * int(round(stride))
+    if offsets.size and offsets[-1] > steps:
+        raise ValueError(
+            f"preview_steps × preview_dt ({offsets[-1] * h:g} s) must be at most the episode's "
+            f"duration ({trajectory.duration:g} s)"
+        )
     render_mode = kwargs.get("render_mode")
-    if render_mode is not None and render_mode not in render_modes:
-        raise ValueError(f"render_mode must be None or one of {render_modes}; got {render_mode!r}")
+    if render_mode is not None and (not isinstance(render_mode, str) or render_mode not in render_modes):
+        raise ValueError(f"render_mode must be None or one of {render_modes}; got {short_repr(render_mode)}")
     opts = EnvOptions(
         residual=residual,
         nominal=nominal,
@@ -218,26 +243,28 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         Kp=Kp,
         Kd=Kd,
         h=h,
-        tol_residual=positive("controller.tol_residual", ctrl["tol_residual"]),
-        tol_step=positive("controller.tol_step", ctrl["tol_step"]),
-        max_iterations=positive_int("controller.max_iterations", ctrl["max_iterations"]),
-        alpha=non_negative("plant.alpha", plant["alpha"]),
-        beta=non_negative("plant.beta", plant["beta"]),
-        substeps=positive_int("plant.substeps", plant["substeps"]),
-        force_limit=check_force_limit(kwargs.get("force_limit"), nominal.l, "force_limit"),
-        force_scale=positive("force_scale", kwargs.get("force_scale", cls.default_force_scale)),
-        residual_scale=positive("residual_scale", kwargs.get("residual_scale", 1.0)),
+        tol_residual=in_range("controller.tol_residual", ctrl["tol_residual"], *TOL_RANGE),
+        tol_step=in_range("controller.tol_step", ctrl["tol_step"], *TOL_RANGE),
+        max_iterations=bounded_int("controller.max_iterations", ctrl["max_iterations"], 1, MAX_ITERATIONS),
+        alpha=in_range("plant.alpha", plant["alpha"], *BAUMGARTE_RANGE),
+        beta=in_range("plant.beta", plant["beta"], *BAUMGARTE_RANGE),
+        substeps=bounded_int("plant.substeps", plant["substeps"], 1, MAX_SUBSTEPS),
+        force_limit=check_force_limit(kwargs.get("force_limit"), nominal.l, "force_limit", FORCE_RANGE[1]),
+        force_scale=in_range("force_scale", kwargs.get("force_scale", cls.default_force_scale), *FORCE_RANGE),
+        residual_scale=in_range("residual_scale", kwargs.get("residual_scale", 1.0), *FORCE_RANGE),
         trajectory=trajectory,
         randomize=randomize,
         delay=int(delay),
-        noise_position=non_negative("sensor_noise.position", noise.get("position", 0.0)),
-        noise_velocity=non_negative("sensor_noise.velocity", noise.get("velocity", 0.0)),
+        noise_position=in_range("sensor_noise.position", noise.get("position", 0.0), 0.0, POSITION_NOISE_MAX),
+        noise_velocity=in_range("sensor_noise.velocity", noise.get("velocity", 0.0), 0.0, VELOCITY_NOISE_MAX),
         reward_weights=np.array([weights["tracking"], weights["swing"], weights["effort"]]),
         preview_offsets=offsets,
         preview_dt=preview_dt,
-        max_tracking_error=positive("max_tracking_error", kwargs.get("max_tracking_error", 1.0)),
-        max_constraint_residual=positive(
-            "max_constraint_residual", kwargs.get("max_constraint_residual", 1e-3)
+        max_tracking_error=in_range(
+            "max_tracking_error", kwargs.get("max_tracking_error", 1.0), *TRACKING_ERROR_RANGE
+        ),
+        max_constraint_residual=in_range(
+            "max_constraint_residual", kwargs.get("max_constraint_residual", 1e-3), *CONSTRAINT_RESIDUAL_RANGE
         ),
         render_mode=render_mode,
         kwargs=dict(kwargs),
@@ -263,6 +290,35 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
     else:  # refuse, now, a trajectory without an oscillation-free reference (off-grid checks)
         plant_model.analytical_reference(trajectory, trajectory.time_grid(h))
     return opts
+
+
+def _trajectory(name: str, raw: Any, cls: type[NatCoordModel], duration: float | None):
+    """A trajectory from a config mapping (the system's schema; ``duration`` the default for a
+    missing one, None for the system's own) or a trajectory object of the system's kind."""
+    default = cls.trajectory_from_dict({})
+    if raw is None and duration is None:
+        return default
+    if isinstance(raw, dict):
+        data = dict(raw) if duration is None else dict(raw, duration=raw.get("duration", duration))
+        return cls.trajectory_from_dict(data)
+    if isinstance(raw, type(default)):
+        return raw
+    raise ValueError(
+        f"{name} must be a mapping (the {type(default).__name__} schema) or a "
+        f"{type(default).__name__}; got {short_repr(raw)}"
+    )
+
+
+def real_array(name: str, value: Any) -> np.ndarray:
+    """``value`` as a float64 array; ``ValueError`` naming ``name`` unless it holds real numbers
+    (complex numbers, strings, mappings and other objects are refused, not converted)."""
+    try:
+        arr = np.asarray(value)
+    except Exception:  # numpy raises all kinds of errors on odd objects
+        arr = None
+    if arr is None or arr.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be real numbers; got {short_repr(value)}")
+    return arr.astype(np.float64, copy=False)
 
 
 def sample_trajectory(opts: EnvOptions, rng: np.random.Generator) -> ArctanTrajectory:
@@ -314,6 +370,8 @@ def episode_table(opts: EnvOptions, traj: ArctanTrajectory) -> dict[str, Any]:
     t_all = np.arange(N + 1 + extra) * opts.h
     # Midpoint (off-grid) residual checks are done once, on the hardest move, at construction.
     ref = pm.analytical_reference(traj, t_all[: N + 1], midpoints=False)
+    if not all(np.all(np.isfinite(a)) for a in (ref.q, ref.qdot, ref.force)):
+        raise ValueError("trajectory: the analytical reference is not finite; the path is too steep")
     lay = layout(pm)
     l = pm.l  # noqa: E741
     tab = np.empty((N + 1 + extra, lay["width"].stop))
@@ -376,6 +434,12 @@ class SimBatch:
         self.mq, self.mv = f((B, n)), f((B, n))
         self.noise_on = opts.noise_position > 0 or opts.noise_velocity > 0
         rows = opts.steps + 1 + (int(opts.preview_offsets[-1]) if opts.preview_offsets.size else 0)
+        if self.noise_on and B * rows * 2 * n * 8 > MAX_NOISE_BYTES:
+            raise ValueError(
+                f"sensor_noise: the noise table of {B} env(s) × {rows} instants needs "
+                f"{B * rows * 2 * n * 8 / 2**30:.1f} GiB, more than {MAX_NOISE_BYTES / 2**30:g} GiB; use "
+                "fewer envs (num_envs) or a shorter episode"
+            )
         self.noise = f((B, rows, 2 * n)) if self.noise_on else f((B, 1, 2 * n))
         self.kstep = f(B, dtype=np.int64)
         self.pidx = f(B, dtype=np.int64)
@@ -631,15 +695,11 @@ def reset_trajectory(options: dict[str, Any] | None, opts: EnvOptions) -> Arctan
     if options is None:
         return None
     if not isinstance(options, dict) or set(options) - {"trajectory"}:
-        raise ValueError(f"reset options must be {{'trajectory': ...}}; got {options!r}")
+        raise ValueError(f"reset options must be {{'trajectory': ...}}; got {short_repr(options)}")
     if "trajectory" not in options:
         return None
-    raw = options["trajectory"]
     duration = opts.trajectory.duration
-    if isinstance(raw, dict):
-        traj = opts.nominal.trajectory_from_dict(dict(raw, duration=raw.get("duration", duration)))
-    else:
-        traj = raw
+    traj = _trajectory("reset options: trajectory", options["trajectory"], type(opts.nominal), duration)
     if abs(traj.duration - duration) > 1e-12:
         raise ValueError(f"reset options: trajectory.duration must equal the env's ({duration:g} s)")
     return traj
@@ -679,8 +739,8 @@ def observation_labels(opts: EnvOptions) -> list[tuple[str, str]]:
     return out
 
 
-#: Bound of the unbounded observation entries (the episode ends long before they are reached).
-OBS_BOUND = 1e6
+#: Bound of the unbounded observation entries (an episode that would leave it ends, clipped).
+OBS_BOUND = K.OBS_BOUND
 
 
 def observation_space(opts: EnvOptions):

@@ -6,11 +6,13 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+from gymnasium.error import ResetNeeded
 from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from numba import njit
 
+from .._validation import bounded_int
 from .core import (
     TERMINATION_REASONS,
     SimBatch,
@@ -19,6 +21,7 @@ from .core import (
     observation_slices,
     observation_space,
     parse_options,
+    real_array,
     reset_trajectory,
 )
 
@@ -96,6 +99,10 @@ def _info_block(out, h, kstep, nref, q, v, applied, cres, rew, tab, pidx, err, r
             out[b, o + nl] = stats[b, 1]
 
 
+#: Largest accepted ``num_envs``.
+MAX_NUM_ENVS = 65_536
+
+
 class CartPoleNatCoordVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~ctc_gym.envs.CartPoleNatCoordEnv` (``residual=False``) or
     of the residual env (``residual=True``), as one :class:`gymnasium.vector.VectorEnv`; with
@@ -120,8 +127,7 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1; got {num_envs!r}")
+        num_envs = bounded_int("num_envs", num_envs, 1, MAX_NUM_ENVS)
         self.options = parse_options(
             bool(residual), self.metadata["render_modes"], render_mode=render_mode, **kwargs
         )
@@ -203,7 +209,9 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
 
     def step(self, actions):
         sim = self._sim
-        a = np.asarray(actions, dtype=np.float64)
+        if self._rngs is None:
+            raise ResetNeeded("call reset() before step()")
+        a = real_array("actions", actions)
         if a.size != self.num_envs * sim.l:
             raise ValueError(f"actions must have shape ({self.num_envs}, {sim.l}); got {a.shape}")
         a = a.reshape(self.num_envs, sim.l)

@@ -44,6 +44,16 @@ from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
+# Ranges of the physical parameters the models accept (closed intervals; SI units). Outside them a
+# model is refused at construction with the range in the message: a 1e-300 m rope or a 1e30 m/s²
+# gravity is no system, and its reference and kernels would fail deep inside the numerics.
+MASS_RANGE = (1e-3, 1e4)  # [kg]
+LENGTH_RANGE = (1e-2, 1e2)  # [m]
+GRAVITY_RANGE = (0.1, 100.0)  # [m/s^2]
+VISCOUS_RANGE = (0.0, 1e3)  # [N s/m]
+COULOMB_RANGE = (0.0, 1e3)  # [N]
+SMOOTHING_RANGE = (1e-6, 10.0)  # [m/s]
+
 
 class ModelKernels(NamedTuple):
     """The compiled functions that define one mechanical system (see the module docstring)."""

@@ -19,8 +19,17 @@ from typing import ClassVar
 import numpy as np
 from numba import njit
 
-from .._validation import non_negative, positive
-from .base import ModelKernels, NatCoordModel
+from .._validation import in_range
+from .base import (
+    COULOMB_RANGE,
+    GRAVITY_RANGE,
+    LENGTH_RANGE,
+    MASS_RANGE,
+    SMOOTHING_RANGE,
+    VISCOUS_RANGE,
+    ModelKernels,
+    NatCoordModel,
+)
 
 # Parameter vector layout, shared by the kernels below.
 _M1, _M2, _L, _G, _VISC, _COUL, _VEPS = range(7)
@@ -152,13 +161,13 @@ class CartPoleModel(NatCoordModel):
         prefix: str = "model",
     ) -> None:
         values = [
-            positive(f"{prefix}.m1", m1),
-            positive(f"{prefix}.m2", m2),
-            positive(f"{prefix}.L", L),
-            positive(f"{prefix}.g", g),
-            non_negative(f"{prefix}.viscous", viscous),
-            non_negative(f"{prefix}.coulomb", coulomb),
-            positive(f"{prefix}.coulomb_smoothing", coulomb_smoothing),
+            in_range(f"{prefix}.m1", m1, *MASS_RANGE),
+            in_range(f"{prefix}.m2", m2, *MASS_RANGE),
+            in_range(f"{prefix}.L", L, *LENGTH_RANGE),
+            in_range(f"{prefix}.g", g, *GRAVITY_RANGE),
+            in_range(f"{prefix}.viscous", viscous, *VISCOUS_RANGE),
+            in_range(f"{prefix}.coulomb", coulomb, *COULOMB_RANGE),
+            in_range(f"{prefix}.coulomb_smoothing", coulomb_smoothing, *SMOOTHING_RANGE),
         ]
         self.params = np.array(values, dtype=np.float64)
         self.params.setflags(write=False)

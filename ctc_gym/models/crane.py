@@ -25,8 +25,16 @@ import numpy as np
 from numba import njit
 
 from .._jets import jdiv, jmul, jsqrt
-from .._validation import non_negative, positive
-from .base import ModelKernels, NatCoordModel
+from .._validation import in_range
+from .base import (
+    COULOMB_RANGE,
+    GRAVITY_RANGE,
+    MASS_RANGE,
+    SMOOTHING_RANGE,
+    VISCOUS_RANGE,
+    ModelKernels,
+    NatCoordModel,
+)
 
 _M1, _M2, _MW, _G, _VISC, _COUL, _VEPS = range(7)
 
@@ -159,13 +167,13 @@ class CraneHoistModel(NatCoordModel):
         prefix: str = "model",
     ) -> None:
         values = [
-            positive(f"{prefix}.m1", m1),
-            positive(f"{prefix}.m2", m2),
-            positive(f"{prefix}.m_w", m_w),
-            positive(f"{prefix}.g", g),
-            non_negative(f"{prefix}.viscous", viscous),
-            non_negative(f"{prefix}.coulomb", coulomb),
-            positive(f"{prefix}.coulomb_smoothing", coulomb_smoothing),
+            in_range(f"{prefix}.m1", m1, *MASS_RANGE),
+            in_range(f"{prefix}.m2", m2, *MASS_RANGE),
+            in_range(f"{prefix}.m_w", m_w, *MASS_RANGE),
+            in_range(f"{prefix}.g", g, *GRAVITY_RANGE),
+            in_range(f"{prefix}.viscous", viscous, *VISCOUS_RANGE),
+            in_range(f"{prefix}.coulomb", coulomb, *COULOMB_RANGE),
+            in_range(f"{prefix}.coulomb_smoothing", coulomb_smoothing, *SMOOTHING_RANGE),
         ]
         self.params = np.array(values, dtype=np.float64)
         self.params.setflags(write=False)
@@ -214,35 +222,20 @@ DEFAULT_PATH = {
 ROPE_RANGE = (0.5, 2.0)
 
 
-def flat_reference(model: CraneHoistModel, trajectory, t: np.ndarray, midpoints: bool = True):
-    """Exact inverse dynamics from the flat output (x2ᵈ, z2ᵈ), pointwise in time by Taylor-mode
-    differentiation: x1 = x2 − z2 ẍ2/(z̈2 + g), ℓ = √((x1 − x2)² + z2²), λ = −m2 (z̈2 + g)/z2,
-    F1 = m1 ẍ1 + (x1 − x2) λ − Q1(ẋ1), F2 = m_w ℓ̈ − ℓ λ.
+#: Largest accepted residual of the reference's equations of motion, relative to 1 + max |u| [N].
+RESIDUAL_RTOL = 1e-8
 
-    Raises ``ValueError`` if the path needs the payload to fall faster than g (z̈2 + g ≤ 0), to
-    be above the cart (z2 ≥ 0) or a rope outside ``ROPE_RANGE``. ``midpoints`` is accepted for
-    interface compatibility (the solution is algebraic: there is no iteration to check).
-    """
-    from ..reference import ReferenceTrajectory
 
-    t = np.asarray(t, dtype=np.float64).reshape(-1)
-    K = 4
-    tay = trajectory.taylor(t, K + 2)  # (K + 3, 2, N)
-    N = t.size
-    g = model.param("g")
-    m1, m2, mw = (model.param(k) for k in ("m1", "m2", "m_w"))
-    out = np.empty((N, 3, 3))  # [x1, l, lam] x [value, d/dt, d2/dt2]
-    zdd_min = np.inf
-    z_max = -np.inf
-    for i in range(N):
+def _flat_jets(tay: np.ndarray, g: float, m2: float, K: int, out: np.ndarray) -> None:
+    """x1, ℓ, λ and their first two time derivatives (``out`` (N, 3, 3)) at each instant, from the
+    Taylor coefficients ``tay`` (K + 3, 2, N) of (x2ᵈ, z2ᵈ), by jet arithmetic."""
+    for i in range(tay.shape[2]):
         x2 = tay[:, 0, i].copy()
         z2 = tay[:, 1, i].copy()
         x2dd = np.array([(k + 2) * (k + 1) * x2[k + 2] for k in range(K + 1)])
         z2dd = np.array([(k + 2) * (k + 1) * z2[k + 2] for k in range(K + 1)])
         den = z2dd.copy()
         den[0] += g
-        zdd_min = min(zdd_min, den[0])
-        z_max = max(z_max, z2[0])
         ratio = jdiv(x2dd, den, K)
         x1 = x2[: K + 1] - jmul(z2[: K + 1], ratio, K)
         dx = x1 - x2[: K + 1]
@@ -250,13 +243,45 @@ def flat_reference(model: CraneHoistModel, trajectory, t: np.ndarray, midpoints:
         lam = -m2 * jdiv(den, z2[: K + 1], K)
         for r, jet in enumerate((x1, ell, lam)):
             out[i, r] = (jet[0], jet[1], 2.0 * jet[2])
+
+
+def flat_reference(model: CraneHoistModel, trajectory, t: np.ndarray, midpoints: bool = True):
+    """Exact inverse dynamics from the flat output (x2ᵈ, z2ᵈ), pointwise in time by Taylor-mode
+    differentiation: x1 = x2 − z2 ẍ2/(z̈2 + g), ℓ = √((x1 − x2)² + z2²), λ = −m2 (z̈2 + g)/z2,
+    F1 = m1 ẍ1 + (x1 − x2) λ − Q1(ẋ1), F2 = m_w ℓ̈ − ℓ λ.
+
+    Raises ``ValueError`` if the path needs the payload to fall faster than g (z̈2 + g ≤ 0), to
+    be above the cart (z2 ≥ 0) or a rope outside ``ROPE_RANGE``, or if the result is not finite or
+    misses its equations of motion by more than ``RESIDUAL_RTOL`` (a path too steep).
+    ``midpoints`` is accepted for interface compatibility (the solution is algebraic: there is no
+    iteration to check).
+    """
+    from ..reference import ReferenceTrajectory
+
+    t = np.asarray(t, dtype=np.float64).reshape(-1)
+    K = 4
+    with np.errstate(all="ignore"):  # a path too steep overflows: refused below
+        xd = trajectory(t, 2)  # (3, 2, N)
+        tay = trajectory.taylor(t, K + 2)  # (K + 3, 2, N)
+    if not (np.all(np.isfinite(xd)) and np.all(np.isfinite(tay))):
+        raise ValueError("trajectory: the path is too steep (its derivatives are not finite)")
+    z_top = float(np.max(xd[0, 1])) if t.size else -1.0
+    if not z_top < 0:  # checked first: the formulas divide by z2
+        raise ValueError(f"trajectory: z2 must stay below the cart (z2 < 0); max z2 = {z_top:.3g} m")
+    N = t.size
+    g = model.param("g")
+    m1, m2, mw = (model.param(k) for k in ("m1", "m2", "m_w"))
+    out = np.empty((N, 3, 3))  # [x1, l, lam] x [value, d/dt, d2/dt2]
+    with np.errstate(all="ignore"):  # a path too steep gives inf/NaN here: refused below
+        _flat_jets(tay, g, m2, K, out)
+    zdd_min = float(np.min(2.0 * tay[2, 1] + g)) if N else np.inf  # z2'' + g (Taylor c2 = z2''/2)
     if not zdd_min > 0:
         raise ValueError(
             "trajectory: the payload would have to fall faster than gravity "
             f"(min z2'' + g = {zdd_min:.3g} m/s^2); slow the lowering move down"
         )
-    if not z_max < 0:
-        raise ValueError(f"trajectory: z2 must stay below the cart (z2 < 0); max z2 = {z_max:.3g} m")
+    if not np.all(np.isfinite(out)):
+        raise ValueError("trajectory: the path is too steep for the crane (its reference is not finite)")
     lo, hi = ROPE_RANGE
     ell = out[:, 1, 0]
     if ell.min() < lo or ell.max() > hi:
@@ -264,7 +289,6 @@ def flat_reference(model: CraneHoistModel, trajectory, t: np.ndarray, midpoints:
             f"trajectory: rope length {ell.min():.3g}..{ell.max():.3g} m leaves the "
             f"crane's range [{lo}, {hi}] m"
         )
-    xd = trajectory(t, 2)  # (3, 2, N)
     x1, v1, a1 = out[:, 0, 0], out[:, 0, 1], out[:, 0, 2]
     ell, vl, al = out[:, 1, 0], out[:, 1, 1], out[:, 1, 2]
     lam = out[:, 2, 0]
@@ -279,7 +303,13 @@ def flat_reference(model: CraneHoistModel, trajectory, t: np.ndarray, midpoints:
     Q = np.array([model.gen_force(q[k], qd[k]) for k in range(N)])
     u = np.stack([F1, F2], axis=1)
     res = qdd @ model.mass_matrix + phiq * lam[:, None] - Q - u @ model.input_matrix(q[0]).T
-    residual = float(max(np.max(np.abs(res)), np.max(np.abs(model.phi(q)))))
+    residual = float(max(np.max(np.abs(res)), np.max(np.abs(model.phi(q))))) if N else 0.0
+    scale = 1.0 + float(np.max(np.abs(u))) if N else 1.0
+    if not residual <= RESIDUAL_RTOL * scale:  # also catches NaN
+        raise ValueError(
+            f"trajectory: the crane's reference does not satisfy its equations of motion "
+            f"(residual {residual:.3g}); the path is too steep"
+        )
     theta = np.arctan2(xd[0, 0] - x1, -xd[0, 1])
     return ReferenceTrajectory(
         t=t,
