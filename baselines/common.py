@@ -118,7 +118,7 @@ def _read_algo(path: Path) -> str:
 
 
 def make_policy(spec: str, env: gym.Env | None = None):
-    """``zero``, ``ctc``, ``lqr`` or a path to a model file/folder."""
+    """``zero``, ``ctc``, ``lqr``, ``mpc`` or a path to a model file/folder."""
     if spec == "zero":
         return ZeroPolicy()
     if spec == "ctc":
@@ -129,7 +129,28 @@ def make_policy(spec: str, env: gym.Env | None = None):
         pol = LQRTrackingPolicy(env or gym.make(PLAIN_ID))
         pol.env_id = PLAIN_ID
         return pol
+    if spec == "mpc":
+        from .mpc import MPCPolicy
+
+        return _PerScenario(MPCPolicy)
     return AgentPolicy(spec)
+
+
+class _PerScenario:
+    """A baseline built for each environment it acts on (MPC needs the scenario's force limit):
+    :meth:`bind` gives the policy for one env."""
+
+    env_id = PLAIN_ID
+
+    def __init__(self, cls) -> None:
+        self.cls = cls
+        self._by_env: dict[int, Any] = {}
+
+    def bind(self, env: gym.Env):
+        key = id(env)
+        if key not in self._by_env:
+            self._by_env[key] = self.cls(env)
+        return self._by_env[key]
 
 
 def shipped_agents() -> list[str]:

@@ -5,7 +5,9 @@
 
 With no arguments: every scenario in configs/scenarios/, the baselines ``zero`` (no force) and
 ``ctc`` (the paper's controller), ``lqr`` (LQR tracking of the analytical trajectory, see
-baselines/lqr.py) and every shipped agent in baselines/models/, on held-out seeds
+baselines/lqr.py), ``mpc`` (linear MPC with the path previewed and the force limit as a hard
+constraint, see baselines/mpc.py; its solve time per step is reported) and every shipped agent
+in baselines/models/, on held-out seeds
 (S = 100000 upwards: never used in training or model selection). Writes DIR/results.json,
 DIR/results.md (scenario × policy tables of the primary score, RMS x2 error in mm, and of the
 peak force and its largest deviation from the analytical force, in N),
@@ -59,22 +61,28 @@ def evaluate(
             if key not in envs:
                 envs[key] = gym.make(policy.env_id, **{**kwargs[scen], **extra})
             env = envs[key]
+            actor = policy.bind(env) if hasattr(policy, "bind") else policy
             eps = []
             for ep in range(episodes):
-                rec = rollout(env, policy, seed + ep)
+                rec = rollout(env, actor, seed + ep)
                 eps.append(rec.metrics())
                 if ep == 0:
                     series[scen][_label(spec)] = rec.series()
                 bar.update(1)
-            rows.append(
-                {
-                    "scenario": scen,
-                    "policy": _label(spec),
-                    "episodes": episodes,
-                    "seed": seed,
-                    "metrics": summarize(eps),
+            row = {
+                "scenario": scen,
+                "policy": _label(spec),
+                "episodes": episodes,
+                "seed": seed,
+                "metrics": summarize(eps),
+            }
+            times = getattr(actor, "solve_times", None)
+            if times:  # an optimising baseline: its cost per control step
+                row["solve_time_us"] = {
+                    "median": 1e6 * float(np.median(times)),
+                    "max": 1e6 * float(np.max(times)),
                 }
-            )
+            rows.append(row)
     bar.close()
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "results.json", json.dumps(rows, indent=2) + "\n")
@@ -86,7 +94,7 @@ def evaluate(
 
 
 def _label(spec: str) -> str:
-    return spec if spec in ("zero", "ctc", "lqr") else Path(spec).name.replace(".zip", "")
+    return spec if spec in ("zero", "ctc", "lqr", "mpc") else Path(spec).name.replace(".zip", "")
 
 
 def results_table(rows: list[dict[str, Any]]) -> str:
@@ -113,7 +121,15 @@ def results_table(rows: list[dict[str, Any]]) -> str:
             txt = f"{m['mean']:.3g} ± {m['std']:.2g}" if spread else f"{m['mean']:.3g}"
             vals.append(f"**{txt}**" if m["mean"] == best else txt)
         lines.append(f"| {s} | " + " | ".join(vals) + " |")
-    return "\n".join(lines) + "\n\n" + force_table(rows)
+    solve = [(r["scenario"], r["solve_time_us"]) for r in rows if "solve_time_us" in r]
+    text = "\n".join(lines) + "\n\n" + force_table(rows)
+    if solve:
+        text += (
+            "\nMPC solve time per control step [µs] (median / max): "
+            + ", ".join(f"{s} {t['median']:.0f} / {t['max']:.0f}" for s, t in solve)
+            + "\n"
+        )
+    return text
 
 
 def force_table(rows: list[dict[str, Any]]) -> str:
@@ -217,7 +233,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--policies",
         type=_csv,
-        help="comma-separated: zero, ctc, or model paths (default: zero, ctc and every shipped agent)",
+        help="comma-separated: zero, ctc, lqr, mpc, or model paths (default: those four and every "
+        "shipped agent)",
     )
     parser.add_argument("--episodes", type=int, default=3, help="episodes per cell (default 3)")
     parser.add_argument(
@@ -235,7 +252,7 @@ def main(argv: list[str] | None = None) -> int:
         scenarios = args.scenarios or scenario_names()
         for s in scenarios:
             load_scenario(s)
-        policies = args.policies or (["zero", "ctc", "lqr"] + shipped_agents())
+        policies = args.policies or (["zero", "ctc", "lqr", "mpc"] + shipped_agents())
         t0 = time.perf_counter()
         rows = evaluate(
             scenarios, policies, args.episodes, args.seed, Path(args.out), progress=not args.no_progress
