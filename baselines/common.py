@@ -12,11 +12,12 @@ import gymnasium as gym
 import numpy as np
 import yaml
 
-import ctc_gym  # noqa: F401 - registers the environments
+import ctc_gym  # registers the environments
+from ctc_gym import configs as bundled
 from ctc_gym.scoring import EpisodeRecorder
 
 ROOT = Path(__file__).resolve().parents[1]
-SCENARIO_DIR = ROOT / "configs" / "scenarios"
+SCENARIO_DIR = Path(ctc_gym.__file__).resolve().parent / "configs" / "scenarios"  # bundled with ctc_gym
 MODEL_DIR = ROOT / "baselines" / "models"
 PLAIN_ID = "ctc_gym:CartPoleNatCoord-v0"
 RESIDUAL_ID = "ctc_gym:CartPoleNatCoordResidual-v0"
@@ -29,19 +30,17 @@ class UsageError(Exception):
 
 
 def scenario_names() -> list[str]:
-    return sorted(Path(p).stem for p in glob.glob(str(SCENARIO_DIR / "*.yaml")))
+    return bundled.scenario_names()
 
 
 def load_scenario(name: str) -> dict[str, Any]:
-    """The gymnasium.make kwargs of a scenario (configs/scenarios/<name>.yaml)."""
-    path = SCENARIO_DIR / f"{name}.yaml"
-    if not path.is_file():
+    """The gymnasium.make kwargs of a scenario (ctc_gym/configs/scenarios/<name>.yaml)."""
+    if name not in scenario_names():
         raise UsageError(f"unknown scenario {name!r}; known: {', '.join(scenario_names())}")
-    with open(path, encoding="utf-8") as fh:
-        data = yaml.safe_load(fh) or {}
-    if not isinstance(data, dict):
-        raise UsageError(f"{path}: a scenario must be a mapping of environment arguments")
-    return data
+    try:
+        return bundled.scenario(name)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
 
 
 class ZeroPolicy:

@@ -3,7 +3,7 @@
     python -m baselines.evaluate [--scenarios a,b] [--policies zero,ctc,PATH] [--episodes N]
                                  [--seed S] [--out DIR]
 
-With no arguments: every scenario in configs/scenarios/, the baselines ``zero`` (no force) and
+With no arguments: every scenario in ctc_gym/configs/scenarios/, the baselines ``zero`` (no force) and
 ``ctc`` (the paper's controller), ``lqr`` (LQR tracking of the analytical trajectory, see
 baselines/lqr.py) and every shipped agent in baselines/models/, on held-out seeds
 (S = 100000 upwards: never used in training or model selection). Writes DIR/results.json,

@@ -106,7 +106,7 @@ def load_sweep(path: str | os.PathLike) -> dict[str, Any]:
 
     scen = raw.get("scenarios")
     if not isinstance(scen, list) or not scen:
-        raise _err("scenarios", "a non-empty list of scenario names (configs/scenarios/)")
+        raise _err("scenarios", "a non-empty list of scenario names (ctc_gym/configs/scenarios/)")
     for s in scen:
         try:
             load_scenario(str(s))

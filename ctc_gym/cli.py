@@ -1,4 +1,8 @@
-"""Command line: ``ctc-gym reproduce [--config FILE ...] [--out DIR]``."""
+"""Command line: ``ctc-gym reproduce [--config FILE|CASE ...] [--out DIR]``.
+
+Bad input (a config, ``--out``) ends with one line ``ctc-gym: error: <message>`` on stderr and
+exit code 2, before anything is simulated.
+"""
 
 from __future__ import annotations
 
@@ -10,16 +14,23 @@ from . import __version__
 
 def _reproduce(args: argparse.Namespace) -> int:
     from .config import Config
-    from .reproduce import default_configs, format_table, reproduce
+    from .reproduce import check_out, default_configs, format_table, reproduce
 
+    out = check_out(args.out)  # before the configs and the (long) simulation
     configs = [Config.from_yaml(p) for p in args.config] if args.config else default_configs()
     names = [c.name for c in configs]
     if len(set(names)) != len(names):
         raise ValueError(f"case names must be unique; got {names}")
-    results = reproduce(configs, args.out, figures=not args.no_figures)
+    results = reproduce(configs, out, figures=not args.no_figures)
     print(format_table(results))
-    print(f"\nwrote {args.out}/reproduce.json and " + ", ".join(f"{n}.csv/.png" for n in names))
+    ext = ".csv/.png" if not args.no_figures else ".csv"
+    print(f"\nwrote {out}/reproduce.json and " + ", ".join(f"{n}{ext}" for n in names))
     return 0
+
+
+def _one_line(message: object, limit: int = 400) -> str:
+    text = " ".join(str(message).split())
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -31,8 +42,9 @@ def main(argv: list[str] | None = None) -> int:
     rep.add_argument(
         "--config",
         action="append",
-        metavar="FILE",
-        help="case config (YAML); repeatable; default: both paper cases",
+        metavar="FILE|CASE",
+        help="case config: a YAML file or a bundled case (paper, paper_saturated, crane_hoist); "
+        "repeatable; default: both paper cases",
     )
     rep.add_argument(
         "--out",
@@ -46,8 +58,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         return _reproduce(args)
-    except (ValueError, FileNotFoundError) as exc:
-        print(f"ctc-gym: error: {exc}", file=sys.stderr)
+    except (ValueError, OSError) as exc:
+        print(f"ctc-gym: error: {_one_line(exc)}", file=sys.stderr)
         return 2
 
 

@@ -8,9 +8,12 @@ panels) and the metrics into ``reproduce.json``. Nothing here depends on which m
 
 from __future__ import annotations
 
+import contextlib
 import io
 import json
 import os
+import re
+import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -18,12 +21,13 @@ from typing import Any
 
 import numpy as np
 
-from ._io import atomic_write_text
+from . import configs as _configs
+from ._io import atomic_path, atomic_write_text, clean_stale_temp
 from .config import Config
 
-#: The two paper cases, in the repository's configs/ folder.
-CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
-PAPER_CONFIGS = ("paper.yaml", "paper_saturated.yaml")
+#: The folder of the bundled cases (``ctc_gym/configs``) when the package is installed on disk;
+#: prefer :func:`ctc_gym.configs.load` (works from any installation).
+CONFIG_DIR = Path(__file__).resolve().parent / "configs"
 
 
 @dataclass
@@ -150,14 +154,19 @@ def simulate(config: Config, epsilon_reference: bool = False) -> CaseResult:
 
 
 # ---------------------------------------------------------------------------- output files
-def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
-    """Write columns (name -> (N,) array) as CSV with a header row, atomically."""
+def csv_text(columns: dict[str, np.ndarray]) -> str:
+    """Columns (name -> (N,) array) as CSV text with a header row (``%.12g``)."""
     names = list(columns)
     data = np.column_stack([np.asarray(columns[k], dtype=np.float64) for k in names])
     buf = io.StringIO()
     buf.write(",".join(names) + "\n")
     np.savetxt(buf, data, delimiter=",", fmt="%.12g")
-    atomic_write_text(path, buf.getvalue())
+    return buf.getvalue()
+
+
+def write_csv(path: Path, columns: dict[str, np.ndarray]) -> None:
+    """Write columns (name -> (N,) array) as CSV with a header row, atomically."""
+    atomic_write_text(path, csv_text(columns))
 
 
 def write_json(path: Path, payload: dict[str, Any]) -> None:
@@ -165,32 +174,52 @@ def write_json(path: Path, payload: dict[str, Any]) -> None:
     atomic_write_text(path, json.dumps(payload, indent=2) + "\n")
 
 
+def _metric_label(key: str) -> tuple[str, float, str]:
+    """Column header, scale and number format of a headline metric key of :func:`simulate`."""
+    m = re.fullmatch(r"max_abs_(\w+?)_error_m", key)
+    if m:
+        return f"max|{m[1]}-{m[1]}d| mm", 1e3, ".3f"
+    m = re.fullmatch(r"rms_(\w+?)_error_m", key)
+    if m:
+        return f"rms {m[1]} mm", 1e3, ".3f"
+    m = re.fullmatch(r"max_abs_(\w+?)d_minus_\w+?an_m", key)
+    if m:
+        return f"max|{m[1]}d-{m[1]}an| mm", 1e3, ".3f"
+    m = re.fullmatch(r"max_abs_(\w+?)_minus_\w+?an_N", key)
+    if m:
+        return f"max|{m[1]}-{m[1]}an| N", 1.0, ".4f"
+    raise KeyError(key)
+
+
+def _headline_keys(metrics: dict[str, Any]) -> list[str]:
+    ctrl = [k for k in metrics if k.startswith("max_abs_") and k.endswith("_error_m")]
+    rms = [k for k in metrics if k.startswith("rms_") and k.endswith("_error_m")]
+    unc = [k for k in metrics if k.endswith("an_m") and "d_minus_" in k]
+    frc = [k for k in metrics if k.endswith("an_N") and "_minus_" in k]
+    return ctrl + rms + unc + frc
+
+
 def format_table(results: list[CaseResult]) -> str:
-    """A plain-text table of the headline metrics (mm, N, iterations, seconds)."""
+    """A plain-text table of the headline metrics, one labelled column per quantity.
+
+    Columns: the largest and RMS error of each controlled coordinate (mm), the largest gap between
+    the controller's desired and the analytical value of each uncontrolled coordinate (mm), the
+    largest gap between commanded and analytical input (N), Newton iterations mean/max, the largest
+    constraint residual (m) and the wall time (s); "-" where a case has no such quantity.
+    """
+    keys: list[str] = []
+    for r in results:
+        keys += [k for k in _headline_keys(r.metrics) if k not in keys]
+    labels = [_metric_label(k) for k in keys]
+    header = ("case", *(lab for lab, _, _ in labels), "Newton mean/max", "constraint m", "wall s")
     rows = []
-    header = (
-        "case",
-        "max|x2-x2d| mm",
-        "rms mm",
-        "max|x1d-x1an| mm",
-        "max|F-Fan| N",
-        "Newton mean/max",
-        "constraint m",
-        "wall s",
-    )
     for r in results:
         mt = r.metrics
-        ctrl = [k for k in mt if k.startswith("max_abs_") and k.endswith("_error_m")]
-        unc = [k for k in mt if k.endswith("an_m") and "d_minus_" in k]
-        frc = [k for k in mt if k.endswith("an_N") and "_minus_" in k]
-        rms = [k for k in mt if k.startswith("rms_") and k.endswith("_error_m")]
+        cells = [f"{mt[k] * scale:{fmt}}" if k in mt else "-" for k, (_, scale, fmt) in zip(keys, labels)]
         rows.append(
             (
                 r.config.name,
-                " ".join(f"{mt[k] * 1e3:.3f}" for k in ctrl),
-                " ".join(f"{mt[k] * 1e3:.3f}" for k in rms),
-                " ".join(f"{mt[k] * 1e3:.3f}" for k in unc),
-                " ".join(f"{mt[k]:.4f}" for k in frc),
+                *cells,
                 f"{mt['newton_iterations_mean']:.2f}/{mt['newton_iterations_max']}",
                 f"{mt['max_constraint_residual_m']:.1e}",
                 f"{mt['wall_time_s']:.2f}",
@@ -201,32 +230,83 @@ def format_table(results: list[CaseResult]) -> str:
     return "\n".join([line(header), line(["-" * w for w in widths])] + [line(r) for r in rows])
 
 
-def reproduce(configs: list[Config], out: str | os.PathLike, figures: bool = True) -> list[CaseResult]:
-    """Run every case, write ``out``/reproduce.json, <case>.csv and <case>.png; return results."""
-    out = Path(out)
-    t0 = time.perf_counter()
-    results = []
-    for cfg in configs:
-        res = simulate(cfg, epsilon_reference=figures)
-        write_csv(out / f"{cfg.name}.csv", res.columns)
-        if figures:
-            from .plotting import plot_case
+def check_out(out: str | os.PathLike) -> Path:
+    """Check, before any simulation, that ``out`` is (or can be made) a writable folder.
 
-            plot_case(res, out / f"{cfg.name}.png")
-        results.append(res)
+    Creates and removes a probe folder in ``out`` (or in its nearest existing ancestor, where
+    ``out`` will be made), so nothing is left behind; raises ``ValueError`` with a one-line
+    message for an empty path, a file, a path below a file or a folder that cannot be written.
+    Returns ``out`` as a ``Path``.
+    """
+    text = os.fspath(out)
+    if not str(text).strip():
+        raise ValueError("--out must name a folder; got an empty path")
+    path = Path(text)
+    shown = repr(str(path)) if len(str(path)) <= 200 else repr(str(path)[:197] + "...")
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"--out {shown} is a file, not a folder")
+    parent = path
+    while not parent.exists() and parent != parent.parent:
+        parent = parent.parent
+    if parent.exists() and not parent.is_dir():
+        raise ValueError(f"--out {shown} is below {str(parent)!r}, which is a file, not a folder")
+    probe_in = path if path.is_dir() else parent  # the folder itself, or where it will be made
+    try:
+        probe = tempfile.mkdtemp(dir=probe_in, prefix=f".ctc-gym-probe.pid{os.getpid()}.")
+        os.rmdir(probe)
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise ValueError(f"--out {shown} is not a writable folder ({reason})") from None
+    return path
+
+
+def _clean_legacy_temp(out: Path, names: list[str]) -> None:
+    """Delete ``.<file>.XXXXXXXX<suffix>`` temporaries an older version left beside its outputs."""
+    for name in names:
+        stem, suffix = os.path.splitext(name)
+        pattern = re.compile(rf"\.{re.escape(name)}\.[a-z0-9_]{{8}}{re.escape(suffix)}")
+        for entry in out.glob(f".{name}.*"):
+            if pattern.fullmatch(entry.name) and entry.is_file():
+                with contextlib.suppress(OSError):
+                    entry.unlink()
+
+
+def reproduce(configs: list[Config], out: str | os.PathLike, figures: bool = True) -> list[CaseResult]:
+    """Run every case, then write ``out``/reproduce.json, <case>.csv and <case>.png; return results.
+
+    All-or-nothing: ``out`` is checked first (:func:`check_out`), every case is simulated and every
+    file prepared (as a temporary file under ``out``/.ctc-gym-tmp) before the first output file is
+    replaced, so a failing case leaves the previous outputs untouched. Stale temporary files of an
+    interrupted earlier run are removed.
+    """
+    names = [c.name for c in configs]
+    if len(set(names)) != len(names):
+        raise ValueError(f"case names must be unique; got {names}")
+    out = check_out(out)
+    t0 = time.perf_counter()
+    results = [simulate(cfg, epsilon_reference=figures) for cfg in configs]
     payload = {
         "cases": {r.config.name: {"config": r.config.to_dict(), **r.metrics} for r in results},
         "total_wall_time_s": time.perf_counter() - t0,
     }
-    write_json(out / "reproduce.json", payload)
+    files = [f"{n}.csv" for n in names] + ([f"{n}.png" for n in names] if figures else [])
+    files.append("reproduce.json")
+    clean_stale_temp(out)
+    _clean_legacy_temp(out, files)
+    with contextlib.ExitStack() as stack:  # each temporary replaces its target when all are written
+        json_tmp = stack.enter_context(atomic_path(out / "reproduce.json"))  # replaced last
+        for res in results:
+            tmp = stack.enter_context(atomic_path(out / f"{res.config.name}.csv"))
+            Path(tmp).write_text(csv_text(res.columns), encoding="utf-8", newline="")
+        if figures:
+            from .plotting import plot_case
+
+            for res in results:
+                plot_case(res, stack.enter_context(atomic_path(out / f"{res.config.name}.png")))
+        Path(json_tmp).write_text(json.dumps(payload, indent=2) + "\n", encoding="utf-8", newline="")
     return results
 
 
 def default_configs() -> list[Config]:
-    """The paper's two cases from configs/paper.yaml and configs/paper_saturated.yaml."""
-    missing = [p for p in PAPER_CONFIGS if not (CONFIG_DIR / p).is_file()]
-    if missing:
-        raise FileNotFoundError(
-            f"paper configs {missing} not found in {CONFIG_DIR}; pass --config explicitly"
-        )
-    return [Config.from_yaml(CONFIG_DIR / p) for p in PAPER_CONFIGS]
+    """The paper's two cases, bundled with the package (``paper``, ``paper_saturated``)."""
+    return [_configs.load(name) for name in _configs.PAPER_CASES]

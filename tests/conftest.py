@@ -5,9 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from ctc_gym import configs
 from ctc_gym.config import Config
 from ctc_gym.models import CartPoleModel
-from ctc_gym.reproduce import CONFIG_DIR, simulate
+from ctc_gym.reproduce import simulate
 from ctc_gym.trajectory import ArctanTrajectory
 
 
@@ -23,12 +24,12 @@ def trajectory() -> ArctanTrajectory:
 
 @pytest.fixture(scope="session")
 def paper_config() -> Config:
-    return Config.from_yaml(CONFIG_DIR / "paper.yaml")
+    return configs.load("paper")
 
 
 @pytest.fixture(scope="session")
 def saturated_config() -> Config:
-    return Config.from_yaml(CONFIG_DIR / "paper_saturated.yaml")
+    return configs.load("paper_saturated")
 
 
 @pytest.fixture(scope="session")
