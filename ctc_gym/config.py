@@ -157,8 +157,9 @@ def load_yaml_text(text: str, label: str) -> Any:
         seen[key] = total
         return total
 
-    loader = Loader(text)
+    loader = None
     try:
+        loader = Loader(text)  # the reader refuses non-printable characters here
         node = loader.get_single_node()
         if node is None:
             return None
@@ -174,7 +175,8 @@ def load_yaml_text(text: str, label: str) -> Any:
     except (yaml.YAMLError, RecursionError) as exc:
         raise ValueError(_clip(f"{label}: invalid YAML: {exc}")) from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 def _check_plain(value: Any, where: str, depth: int = 0) -> None:
@@ -405,6 +407,12 @@ class Config:
         if not isinstance(data, dict):
             raise ValueError(f"{label}: a config must be a mapping at the top level")
         data = dict(data)
+        if "name" not in data and not NAME_PATTERN.fullmatch(stem):
+            raise ValueError(
+                _clip(
+                    f"{label}: the file name {_short(stem)} is not a valid case name; set name: in the file"
+                )
+            )
         data.setdefault("name", stem)
         try:
             return cls.from_dict(data)

@@ -9,11 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import ctc_gym.reproduce as rep
 from ctc_gym import cli, configs
 from ctc_gym._io import TEMP_DIR, atomic_write_text
-from ctc_gym.config import MAX_STEPS, Config
+from ctc_gym.config import MAX_STEPS, Config, load_yaml_text
 from ctc_gym.reproduce import format_table, reproduce, simulate
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -207,6 +209,61 @@ def test_cli_refuses_bad_config_with_one_line(tmp_path, capsys, text, needles):
     assert not list((tmp_path / "o").glob("*"))
 
 
+_SCALARS = st.one_of(
+    st.none(),
+    st.booleans(),
+    st.integers(-(10**30), 10**30),
+    st.floats(allow_nan=True, allow_infinity=True),
+    st.sampled_from([0, 1, 2, 0.01, 15.0, -1.5, 1e-9, 1e300]),
+    st.text(max_size=8),
+)
+_VALUES = st.recursive(
+    _SCALARS,
+    lambda inner: st.one_of(
+        st.lists(inner, max_size=5), st.dictionaries(st.text(max_size=6), inner, max_size=4)
+    ),
+    max_leaves=12,
+)
+
+
+def _section(keys):
+    return st.dictionaries(st.one_of(st.sampled_from(keys), st.text(max_size=4)), _VALUES, max_size=4)
+
+
+_CONFIGS = st.fixed_dictionaries(
+    {},
+    optional={
+        "name": st.one_of(st.text(max_size=80), _VALUES),
+        "system": st.one_of(st.sampled_from(["cartpole", "crane_hoist"]), _VALUES),
+        "model": st.one_of(_section(["m1", "m2", "L", "g", "m_w", "viscous", "coulomb"]), _VALUES),
+        "controller": st.one_of(_section(["Kp", "Kd", "h", "tol_step", "max_iterations"]), _VALUES),
+        "plant": st.one_of(_section(["alpha", "beta", "force_limit", "substeps"]), _VALUES),
+        "trajectory": st.one_of(_section(["x0", "duration", "moves", "x2", "z2"]), _VALUES),
+    },
+)
+
+
+@settings(max_examples=300, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
+@given(_CONFIGS)
+def test_any_config_data_builds_or_raises_one_line_value_error(data):
+    try:
+        cfg = Config.from_dict(data)
+    except ValueError as exc:
+        msg = str(exc)
+        assert msg and "\n" not in msg and len(msg) <= 400, msg
+    else:
+        assert Config.from_dict(cfg.to_dict()).to_dict() == cfg.to_dict()
+
+
+@settings(max_examples=300, deadline=None, database=None)
+@given(st.text(max_size=200))
+def test_any_yaml_text_parses_or_raises_one_line_value_error(text):
+    try:
+        load_yaml_text(text, "t.yaml")
+    except ValueError as exc:
+        assert str(exc).startswith("t.yaml: ") and "\n" not in str(exc) and len(str(exc)) <= 400
+
+
 def test_cli_refuses_non_utf8_and_missing_files(tmp_path, capsys):
     bad = tmp_path / "bad.yaml"
     bad.write_bytes(b"name: \xff\xfe\n")
@@ -216,6 +273,10 @@ def test_cli_refuses_non_utf8_and_missing_files(tmp_path, capsys):
     _assert_one_line_error(code, err, "paper_saturatd", "paper_saturated")
     code, _, err = _run_cli(capsys, ["reproduce", "--config", str(tmp_path), "--out", str(tmp_path / "o")])
     _assert_one_line_error(code, err, "not a file")
+    spaced = tmp_path / "my case.yaml"
+    spaced.write_text("controller: {h: 0.01}\n")
+    code, _, err = _run_cli(capsys, ["reproduce", "--config", str(spaced), "--out", str(tmp_path / "o")])
+    _assert_one_line_error(code, err, "set name:")
 
 
 def test_crane_without_controller_section_uses_its_own_gains():
