@@ -1,7 +1,7 @@
 """Reproduce the paper's closed-loop runs (Fig. 3 unbounded, Fig. 4 saturated).
 
 For each config: solve the analytical reference, start the plant on the reference's own state at
-t = 0 (PAPER_NOTES, "Default task"), run the computed-torque controller in the loop with causal
+t = 0 (the exact initial state), run the computed-torque controller in the loop with causal
 timing, and write ``<case>.csv`` (one row per control instant), ``<case>.png`` (the paper's
 panels) and the metrics into ``reproduce.json``. Nothing here depends on which model is simulated.
 """

@@ -47,7 +47,7 @@ def test_paper_fig3_unbounded(unbounded_run):
 def test_paper_fig4_saturated(saturated_run):
     m = saturated_run.metrics
     assert 0.090 <= m["max_abs_x2_error_m"] <= 0.110
-    assert m["final_abs_x2_error_m"] <= 5e-3  # recovers (PAPER_NOTES: 3.5 mm by t = 15 s)
+    assert m["final_abs_x2_error_m"] <= 5e-3  # recovers (3.5 mm by t = 15 s)
     assert np.max(np.abs(saturated_run.columns["F_applied"])) <= 0.3554 + 1e-15
     assert m["saturated_fraction"] > 0
 
@@ -92,6 +92,7 @@ def test_cli_writes_json_csv_png(tmp_path):
     rows = np.loadtxt(out / "unbounded.csv", delimiter=",", skiprows=1)
     assert rows.shape[0] == 1501
     assert (out / "unbounded.png").stat().st_size > 20_000
+    assert sorted(p.name for p in out.iterdir()) == ["reproduce.json", "unbounded.csv", "unbounded.png"]
 
 
 def test_cli_reports_bad_config(tmp_path):

@@ -1,4 +1,4 @@
-# The hoisting gantry crane (issue 5): lift the payload 0.5 m, traverse 1.5 m, lower it again.
+# The hoisting gantry crane: lift the payload 0.5 m, traverse 1.5 m, lower it again.
 # Gains: the paper's per coordinate for x1, x2, z2; the winch coordinate l gets the cart's
 # (it is actuated, like x1). h = 0.01 s as in the paper.
 name: crane_hoist
