@@ -130,7 +130,7 @@ def load_yaml_text(text: str, label: str) -> Any:
     class Loader(yaml.SafeLoader):
         depth = 0
 
-        def compose_node(self, parent, index):  # noqa: ANN001, ANN202 - PyYAML's signature
+        def compose_node(self, parent, index):  # PyYAML's signature
             Loader.depth += 1
             try:
                 if Loader.depth > MAX_YAML_DEPTH:
