@@ -3,7 +3,7 @@
     python -m baselines.evaluate [--scenarios a,b] [--policies zero,ctc,PATH] [--episodes N]
                                  [--seed S] [--out DIR]
 
-With no arguments: every scenario in configs/scenarios/, the baselines ``zero`` (no force) and
+With no arguments: every scenario in ctc_gym/configs/scenarios/, the baselines ``zero`` (no force) and
 ``ctc`` (the paper's controller), ``lqr`` (LQR tracking of the analytical trajectory, see
 baselines/lqr.py), ``mpc`` (linear MPC with the path previewed and the force limit as a hard
 constraint, see baselines/mpc.py; its solve time per step is reported) and every shipped agent
