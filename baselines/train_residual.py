@@ -1,16 +1,37 @@
 """Train a residual agent (Stable-Baselines3) on top of the paper's controller.
 
-    python -m baselines.train_residual --algo {ppo,sac,td3} --scenario NAME --timesteps N
+    python -m baselines.train_residual --algo {ppo,sac,td3} --scenario NAME [--timesteps N]
                                        --seed S --out DIR [--resume] [--hp YAML] [--env-kwargs YAML]
 
-Hyper-parameters: configs/train/<algo>.yaml (``default`` block, then the env id's, then the
-scenario's, then ``--hp``; ``--env-kwargs`` last). The run folder DIR holds config.yml, args.yml,
-command.txt, env_kwargs.yml, algo.txt, progress.csv (SB3's log), eval.csv and learning_curve.png
-(the primary score on validation seeds during training), checkpoints/ and, best by validation
-score, best_model.zip with its vecnormalize.pkl. ``--resume`` continues from the latest
-checkpoint to the same total number of timesteps. Seeds: training sub-env i of seed S uses
-1000·S + i; validation episodes use 90000 + j; the held-out test seeds of
+Hyper-parameters: configs/train/<algo>.yaml, an RL Baselines3 Zoo hyper-parameter file (the
+block of ``CartPoleNatCoordResidual-v0``, then ``ctc_gym``: this script's validation and checkpoint
+cadence, then ``ctc_gym.scenarios.<scenario>``, then ``--hp``; ``--env-kwargs`` last).
+``--timesteps`` defaults to the file's ``n_timesteps``. Every value is checked before anything is
+written: a bad one is a one-line error naming it, exit code 2.
+
+The run folder DIR holds config.yml (the resolved hyper-parameters), args.yml, command.txt,
+env_kwargs.yml, algo.txt, progress.csv (SB3's log; a resumed run appends to it), eval.csv and
+learning_curve.png (the primary score on validation seeds during training), checkpoints/ and, best
+by validation score, best_model.zip with its vecnormalize.pkl and best.yml (the SHA-256 of the
+pair, written before the pair: ``baselines.evaluate`` refuses a pair that does not match it).
+``--resume`` continues from the newest loadable checkpoint to the same total number of timesteps
+(it refuses a run folder of another algorithm, scenario or seed). Ctrl-C (SIGINT) saves a
+checkpoint and exits with code 130; ``--resume`` continues from it. Seeds: training sub-env i of
+seed S uses 1000·S + i; validation episodes use 90000 + j; the held-out test seeds of
 ``baselines.evaluate`` (100000 +) are never touched.
+
+The same files train in RL Baselines3 Zoo (its own loop, its own evaluation by reward):
+
+    python -m rl_zoo3.train --algo ppo --env CartPoleNatCoordResidual-v0 --gym-packages ctc_gym \
+        --conf-file configs/train/ppo.yaml -f logs
+    python -m rl_zoo3.enjoy --algo ppo --env CartPoleNatCoordResidual-v0 --gym-packages ctc_gym \
+        -f logs --no-render -n 1500
+
+``rl_zoo3.record_video`` has no ``--gym-packages``; import the package first:
+
+    python -c "import sys, runpy, ctc_gym; sys.argv[0] = 'record_video'; \
+        runpy.run_module('rl_zoo3.record_video', run_name='__main__')" \
+        --algo ppo --env CartPoleNatCoordResidual-v0 -f logs -n 1500
 """
 
 from __future__ import annotations
@@ -35,10 +56,15 @@ import yaml
 from ctc_gym._io import atomic_path, atomic_write_text
 from ctc_gym.scoring import PRIMARY, summarize
 
-from .common import RESIDUAL_ID, ROOT, UsageError, load_scenario, rollout
+from .common import RESIDUAL_ID, ROOT, UsageError, load_scenario, rollout, scenario_names
 
 ALGOS = ("ppo", "sac", "td3")
 VALIDATION_SEED = 90_000
+#: The key of the training block in configs/train/*.yaml (the zoo refuses prefixed ids).
+ZOO_ENV_ID = RESIDUAL_ID.split(":", 1)[1]
+#: The block of configs/train/*.yaml that the zoo does not read: this script's own settings.
+EXTRAS_KEY = "ctc_gym"
+TRAIN_CONFIG_DIR = ROOT / "configs" / "train"
 #: Keys of configs/train/*.yaml read by this script itself (the others go to the SB3 class).
 _RUN_KEYS = {
     "n_envs",
@@ -48,8 +74,9 @@ _RUN_KEYS = {
     "eval_episodes",
     "checkpoint_freq",
     "env_kwargs",
-    "action_noise_std",
 }
+#: The zoo's action noise (off-policy algorithms): turned into SB3's ``action_noise`` object.
+_NOISE_KEYS = {"noise_type", "noise_std"}
 _SB3_KEYS = {
     "ppo": {
         "n_steps",
@@ -75,7 +102,8 @@ _SB3_KEYS = {
         "gradient_steps",
         "policy_kwargs",
         "ent_coef",
-    },
+    }
+    | _NOISE_KEYS,
     "td3": {
         "learning_rate",
         "buffer_size",
@@ -86,8 +114,14 @@ _SB3_KEYS = {
         "train_freq",
         "gradient_steps",
         "policy_kwargs",
-    },
+    }
+    | _NOISE_KEYS,
 }
+#: The extras of the ``ctc_gym`` block (``scenarios`` aside).
+_EXTRA_KEYS = {"eval_freq", "eval_episodes", "checkpoint_freq"}
+_NORMALIZE_KEYS = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "epsilon"}
+_POLICIES = ("MlpPolicy",)
+_NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
 
 
 def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
@@ -97,16 +131,157 @@ def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def train_config_path(algo: str) -> Path:
+    """configs/train/<algo>.yaml."""
+    return TRAIN_CONFIG_DIR / f"{algo}.yaml"
+
+
+def _read_train_config(algo: str) -> dict[str, Any]:
+    path = train_config_path(algo)
+    try:
+        with open(path, encoding="utf-8") as fh:
+            data = yaml.safe_load(fh) or {}
+    except OSError as exc:
+        raise UsageError(f"{path}: cannot read ({exc.strerror})") from None
+    except yaml.YAMLError as exc:
+        raise UsageError(f"{path}: not YAML ({' '.join(str(exc).split())})") from None
+    if not isinstance(data, dict) or not isinstance(data.get(ZOO_ENV_ID), dict):
+        raise UsageError(f"{path}: needs a mapping {ZOO_ENV_ID}: {{...}} (an RL Zoo hyper-parameter file)")
+    extras = data.get(EXTRAS_KEY) or {}
+    if not isinstance(extras, dict) or not isinstance(extras.get("scenarios") or {}, dict):
+        raise UsageError(f"{path}: {EXTRAS_KEY} must be a mapping, its 'scenarios' a mapping of blocks")
+    return data
+
+
 def load_hyperparams(algo: str, scenario: str) -> dict[str, Any]:
-    """configs/train/<algo>.yaml: the ``default`` block, then the env id's, then the scenario's
-    (mappings such as ``env_kwargs`` are merged key by key)."""
-    path = ROOT / "configs" / "train" / f"{algo}.yaml"
-    with open(path, encoding="utf-8") as fh:
-        data = yaml.safe_load(fh) or {}
-    hp = copy.deepcopy(data.get("default", {}))
-    for block in (data.get(RESIDUAL_ID) or {}, (data.get("scenarios") or {}).get(scenario) or {}):
-        hp = _merge(hp, block)
+    """The resolved hyper-parameters of ``algo`` on ``scenario`` from configs/train/<algo>.yaml: the
+    block of the environment id (what the zoo reads), then the ``ctc_gym`` extras, then the block
+    of ``ctc_gym.scenarios.<scenario>`` (mappings such as ``env_kwargs`` are merged key by key).
+    Values are not checked here; see :func:`check_hyperparams`."""
+    if algo not in ALGOS:
+        raise UsageError(f"--algo must be one of {', '.join(ALGOS)}; got {algo!r}")
+    data = _read_train_config(algo)
+    extras = dict(data.get(EXTRAS_KEY) or {})
+    scenarios = extras.pop("scenarios", None) or {}
+    block = scenarios.get(scenario) or {}
+    if not isinstance(block, dict):
+        raise UsageError(f"{train_config_path(algo)}: {EXTRAS_KEY}.scenarios.{scenario} must be a mapping")
+    hp = copy.deepcopy(data[ZOO_ENV_ID])
+    for extra in (extras, block):
+        hp = _merge(hp, extra)
     return hp
+
+
+def allowed_keys(algo: str) -> set[str]:
+    """The hyper-parameter names ``algo`` takes (``n_timesteps`` aside)."""
+    return _SB3_KEYS[algo] | _RUN_KEYS
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def _is_real(v: Any) -> bool:
+    return (_is_int(v) or isinstance(v, (float, np.floating))) and bool(np.isfinite(v))
+
+
+def _int(lo: int, hi: int | None = None) -> Callable[[Any], str | None]:
+    rng = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+
+    def check(v: Any) -> str | None:
+        ok = _is_int(v) and v >= lo and (hi is None or v <= hi)
+        return None if ok else f"an integer {rng}"
+
+    return check
+
+
+def _real(lo: float, hi: float | None = None, lo_open: bool = False) -> Callable[[Any], str | None]:
+    rng = f"{'>' if lo_open else '>='} {lo}" + ("" if hi is None else f" and <= {hi}")
+
+    def check(v: Any) -> str | None:
+        ok = _is_real(v) and (v > lo if lo_open else v >= lo) and (hi is None or v <= hi)
+        return None if ok else f"a finite number {rng}"
+
+    return check
+
+
+def _gradient_steps(v: Any) -> str | None:
+    return None if _is_int(v) and (v >= 1 or v == -1) else "an integer >= 1, or -1 (as many as env steps)"
+
+
+def _ent_coef(v: Any) -> str | None:
+    if _is_real(v) and v >= 0:
+        return None
+    if isinstance(v, str) and (v == "auto" or re.fullmatch(r"auto_\d+(\.\d*)?([eE][-+]?\d+)?", v)):
+        return None
+    return "a finite number >= 0, or 'auto' / 'auto_<initial value>' (SAC)"
+
+
+def _normalize(v: Any) -> str | None:
+    if isinstance(v, bool):
+        return None
+    if isinstance(v, dict) and set(v) <= _NORMALIZE_KEYS:
+        flags = all(isinstance(v.get(k, True), bool) for k in ("norm_obs", "norm_reward"))
+        reals = all(_is_real(v[k]) and v[k] > 0 for k in ("clip_obs", "clip_reward", "epsilon") if k in v)
+        if flags and reals:
+            return None
+    keys = ", ".join(sorted(_NORMALIZE_KEYS))
+    return f"true, false or a mapping of {keys} (flags true/false, the rest > 0)"
+
+
+def _mapping(v: Any) -> str | None:
+    return None if isinstance(v, dict) else "a mapping"
+
+
+_CHECKS: dict[str, Callable[[Any], str | None]] = {
+    "n_timesteps": _int(1),
+    "n_envs": _int(1, 1024),
+    "policy": lambda v: None if v in _POLICIES else f"one of {', '.join(_POLICIES)}",
+    "normalize": _normalize,
+    "eval_freq": _int(1),
+    "eval_episodes": _int(1, 1000),
+    "checkpoint_freq": _int(1),
+    "env_kwargs": _mapping,
+    "policy_kwargs": _mapping,
+    "n_steps": _int(1),
+    "batch_size": _int(1),
+    "n_epochs": _int(1),
+    "learning_rate": _real(0.0, lo_open=True),
+    "gamma": _real(0.0, 1.0, lo_open=True),
+    "gae_lambda": _real(0.0, 1.0),
+    "clip_range": _real(0.0, lo_open=True),
+    "ent_coef": _ent_coef,
+    "max_grad_norm": _real(0.0, lo_open=True),
+    "vf_coef": _real(0.0),
+    "buffer_size": _int(1),
+    "learning_starts": _int(0),
+    "tau": _real(0.0, 1.0, lo_open=True),
+    "train_freq": _int(1),
+    "gradient_steps": _gradient_steps,
+    "noise_type": lambda v: None if v in _NOISE_TYPES else f"one of {', '.join(_NOISE_TYPES)}",
+    "noise_std": _real(0.0),
+}
+
+
+def check_hyperparams(algo: str, hp: dict[str, Any], source: str) -> None:
+    """Raise :class:`UsageError` naming the first unknown key or bad value of ``hp`` (``source``
+    says where the values come from, for the message)."""
+    unknown = sorted(set(hp) - allowed_keys(algo) - {"n_timesteps"})
+    if unknown:
+        raise UsageError(
+            f"{source}: unknown key(s) {', '.join(unknown)} for {algo}; allowed: "
+            + ", ".join(sorted(allowed_keys(algo)))
+        )
+    for key in sorted(hp):
+        problem = _CHECKS[key](hp[key]) if key in _CHECKS else None
+        if problem:
+            raise UsageError(f"{source}: {key} must be {problem}; got {hp[key]!r}")
+    if set(hp) & _NOISE_KEYS and not _NOISE_KEYS <= set(hp):
+        only = ", ".join(sorted(set(hp) & _NOISE_KEYS))
+        raise UsageError(f"{source}: noise_type and noise_std go together; got only {only}")
+    if algo == "ppo" and "n_steps" in hp and hp["n_steps"] * hp.get("n_envs", 1) < 2:
+        got = f"{hp['n_steps']} * {hp.get('n_envs', 1)}"
+        raise UsageError(f"{source}: n_steps * n_envs must be >= 2 for ppo; got {got}")
 
 
 def _save_atomic(obj, path: Path, method: str = "save") -> None:
@@ -114,33 +289,113 @@ def _save_atomic(obj, path: Path, method: str = "save") -> None:
         getattr(obj, method)(tmp)
 
 
+def _sha256(path: str | os.PathLike) -> str:
+    import hashlib
+
+    with open(path, "rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()
+
+
+#: Beside best_model.zip and vecnormalize.pkl: the SHA-256 of both, written before them.
+PAIR_FILE = "best.yml"
+
+
+def save_best(model, vecnorm, out: Path, steps: int) -> None:
+    """Write best_model.zip and vecnormalize.pkl as one unit: both go to temporary files, then
+    best.yml records their SHA-256, then both are renamed into place. A death at any point leaves
+    either the old pair with its old best.yml or a best.yml that the files on disk do not match
+    (``baselines.evaluate`` refuses it), never a silent mismatch."""
+    with atomic_path(out / "best_model.zip") as tz, atomic_path(out / "vecnormalize.pkl") as tp:
+        model.save(tz)
+        vecnorm.save(tp)
+        record = {"timesteps": int(steps), "best_model.zip": _sha256(tz), "vecnormalize.pkl": _sha256(tp)}
+        atomic_write_text(out / PAIR_FILE, yaml.safe_dump(record, sort_keys=False))
+
+
+#: The temporary files of :func:`ctc_gym._io.atomic_path` (``.<name>.<8 random chars><suffix>``).
+_TEMP_FILE = re.compile(r"^\..+\.[A-Za-z0-9_]{8}(\.[A-Za-z0-9]+)?$")
+
+
+def remove_stale_temp_files(folder: Path) -> list[Path]:
+    """Delete what an interrupted atomic write left in ``folder`` (not recursive); returns them."""
+    gone = []
+    if folder.is_dir():
+        for p in folder.iterdir():
+            if p.is_file() and _TEMP_FILE.match(p.name):
+                p.unlink()
+                gone.append(p)
+    return gone
+
+
 Reporter = Callable[[dict[str, Any]], None]
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text[:200]}" if text else type(exc).__name__
 
 
 class _Trainer:
     """One training run. ``reporter`` (used by ``baselines.sweep``) is called after every
     validation and every checkpoint with ``timesteps``, ``validation_score`` (the latest, or
     None), ``best_validation_score`` and ``checkpoint`` (the step count of a checkpoint saved
-    just now in ``out/checkpoints``, or None)."""
+    just now in ``out/checkpoints``, or None). Every argument and hyper-parameter is checked
+    here, before anything is written (:class:`UsageError`)."""
 
     def __init__(self, args: argparse.Namespace, reporter: Reporter | None = None) -> None:
         self.args = args
         self.out = Path(args.out)
         self.reporter = reporter
+        if args.algo not in ALGOS:
+            raise UsageError(f"--algo must be one of {', '.join(ALGOS)}; got {args.algo!r}")
+        known = scenario_names()
+        if args.scenario not in known:  # also keeps the name inside configs/scenarios/
+            raise UsageError(f"unknown scenario {args.scenario!r}; known: {', '.join(known)}")
         self.hp = load_hyperparams(args.algo, args.scenario)
+        check_hyperparams(args.algo, self.hp, str(train_config_path(args.algo)))
         if getattr(args, "hp", None):
-            unknown = sorted(set(args.hp) - _SB3_KEYS[args.algo] - _RUN_KEYS)
-            if unknown:
-                raise UsageError(
-                    f"--hp: unknown key(s) {', '.join(unknown)} for {args.algo}; allowed: "
-                    + ", ".join(sorted(_SB3_KEYS[args.algo] | _RUN_KEYS))
-                )
+            check_hyperparams(args.algo, args.hp, "--hp")
             self.hp = _merge(self.hp, args.hp)
-        self.resumed_from = 0
-        self.timesteps = 0
         if args.env_kwargs:  # command-line overrides, recorded in config.yml and env_kwargs.yml
             self.hp = _merge(self.hp, {"env_kwargs": args.env_kwargs})
+        check_hyperparams(args.algo, self.hp, "hyper-parameters")
+        if args.timesteps is None:
+            args.timesteps = int(self.hp.get("n_timesteps", 300_000))
+        if not _is_int(args.timesteps) or args.timesteps <= 0:
+            raise UsageError(f"--timesteps must be > 0; got {args.timesteps}")
+        self.hp["n_timesteps"] = int(args.timesteps)
+        self.resumed_from = 0
+        self.timesteps = 0
         self.env_kwargs = {**load_scenario(args.scenario), **(self.hp.get("env_kwargs") or {})}
+        try:  # the environment checks its own arguments: one line, before anything is written
+            gym.make(RESIDUAL_ID, **self.env_kwargs).close()
+        except (TypeError, ValueError) as exc:
+            where = f"scenario {args.scenario} + config + --env-kwargs"
+            raise UsageError(f"env_kwargs ({where}): {' '.join(str(exc).split())}") from None
+        if args.resume:
+            self._check_same_run()
+
+    def _check_same_run(self) -> None:
+        """``--resume`` continues the run in ``out``: refuse another algorithm, scenario or seed."""
+        algo_file = self.out / "algo.txt"
+        if algo_file.is_file():
+            algo = algo_file.read_text(encoding="utf-8").strip()
+            if algo != self.args.algo:
+                raise UsageError(
+                    f"--resume: {self.out} is a {algo} run (algo.txt); got --algo {self.args.algo}"
+                )
+        args_file = self.out / "args.yml"
+        if args_file.is_file():
+            try:
+                old = yaml.safe_load(args_file.read_text(encoding="utf-8")) or {}
+            except yaml.YAMLError:
+                old = {}
+            for key in ("scenario", "seed"):
+                if isinstance(old, dict) and key in old and old[key] != getattr(self.args, key):
+                    raise UsageError(
+                        f"--resume: {self.out} is a run with {key} {old[key]!r} (args.yml); "
+                        f"got --{key} {getattr(self.args, key)!r}"
+                    )
 
     def make_vec_env(self, seed: int):
         """The native vector env (all sub-envs in one compiled call) behind SB3's VecEnv API."""
@@ -152,15 +407,24 @@ class _Trainer:
         venv.seed(1000 * seed)
         return VecMonitor(venv)
 
+    def action_noise(self, n_actions: int = 1):
+        """The zoo's ``noise_type``/``noise_std`` as an SB3 action-noise object (or None)."""
+        from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
+
+        kind = self.hp.get("noise_type")
+        if kind is None:
+            return None
+        cls = NormalActionNoise if kind == "normal" else OrnsteinUhlenbeckActionNoise
+        return cls(np.zeros(n_actions), float(self.hp["noise_std"]) * np.ones(n_actions))
+
     def build(self, venv):
         from stable_baselines3 import PPO, SAC, TD3
-        from stable_baselines3.common.noise import NormalActionNoise
 
         cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[self.args.algo]
-        kwargs = {k: v for k, v in self.hp.items() if k in _SB3_KEYS[self.args.algo]}
-        if self.args.algo == "td3":
-            std = float(self.hp.get("action_noise_std", 0.1))
-            kwargs["action_noise"] = NormalActionNoise(np.zeros(1), std * np.ones(1))
+        kwargs = {k: v for k, v in self.hp.items() if k in _SB3_KEYS[self.args.algo] - _NOISE_KEYS}
+        noise = self.action_noise()
+        if noise is not None:
+            kwargs["action_noise"] = noise
         return cls(
             self.hp.get("policy", "MlpPolicy"), venv, seed=self.args.seed, device="cpu", verbose=0, **kwargs
         )
@@ -181,44 +445,70 @@ class _Trainer:
         ]
         return summarize(eps)[PRIMARY]["mean"]
 
+    def _load_checkpoint(self, ckpt_dir: Path, venv):
+        """The newest checkpoint that loads, as (model, vecnorm, steps); None if there is none.
+        Unreadable ones are reported and skipped."""
+        from stable_baselines3 import PPO, SAC, TD3
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[self.args.algo]
+        found = checkpoints(ckpt_dir)
+        if not found:
+            print(f"train_residual: no checkpoint in {ckpt_dir}; starting from scratch", file=sys.stderr)
+            return None
+        for steps, model_path, norm_path in reversed(found):
+            try:
+                vecnorm = VecNormalize.load(str(norm_path), venv)
+                model = cls.load(str(model_path), env=vecnorm, device="cpu")
+                buf = ckpt_dir / f"replay_buffer_{steps}.pkl"
+                if buf.is_file() and hasattr(model, "load_replay_buffer"):
+                    model.load_replay_buffer(str(buf))
+            except Exception as exc:  # noqa: BLE001 - any damage to a checkpoint: try the one before
+                print(
+                    f"train_residual: checkpoint {model_path.name} does not load ({_one_line(exc)}); "
+                    "trying the one before",
+                    file=sys.stderr,
+                )
+                continue
+            if steps != found[-1][0]:
+                print(f"train_residual: falling back to {model_path.name}, the newest loadable checkpoint")
+            return model, vecnorm, steps
+        raise UsageError(f"--resume: no checkpoint in {ckpt_dir} loads (see above)")
+
     def run(self) -> int:
         import numba
         import torch
         from stable_baselines3.common.callbacks import BaseCallback
-        from stable_baselines3.common.logger import configure
+        from stable_baselines3.common.logger import Logger
         from stable_baselines3.common.vec_env import VecNormalize
 
         torch.set_num_threads(1)  # steady when other runs share the cores (DESIGN.md)
         numba.set_num_threads(1)  # the env batch is small: one thread (see SimBatch.step_all)
         args, out, hp = self.args, self.out, self.hp
         ckpt_dir = out / "checkpoints"
+        for folder in (out, ckpt_dir):
+            for p in remove_stale_temp_files(folder):
+                print(f"train_residual: removed {p}, left by an interrupted write", file=sys.stderr)
+        venv = self.make_vec_env(args.seed)
+        norm = hp.get("normalize") or {}
+        loaded = self._load_checkpoint(ckpt_dir, venv) if args.resume else None
+        if loaded is not None:
+            model, vecnorm, _ = loaded
+            print(f"resuming from model_{loaded[2]}.zip at {model.num_timesteps} timesteps")
+            self.resumed_from = int(model.num_timesteps)
+        else:
+            on = bool(norm)
+            norm_kwargs = norm if isinstance(norm, dict) else {"norm_obs": on, "norm_reward": on}
+            vecnorm = VecNormalize(venv, gamma=float(hp.get("gamma", 0.99)), **norm_kwargs)
+            model = self.build(vecnorm)
         ckpt_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "config.yml", yaml.safe_dump(hp, sort_keys=True))
         atomic_write_text(out / "args.yml", yaml.safe_dump(vars(args), sort_keys=True))
         atomic_write_text(out / "command.txt", command_line(args) + "\n")
         atomic_write_text(out / "env_kwargs.yml", yaml.safe_dump(hp.get("env_kwargs") or {}, sort_keys=True))
         atomic_write_text(out / "algo.txt", args.algo + "\n")
-        venv = self.make_vec_env(args.seed)
-        norm = hp.get("normalize") or {}
-        latest = latest_checkpoint(ckpt_dir) if args.resume else None
-        if args.resume and latest is None:
-            print(f"train_residual: no checkpoint in {ckpt_dir}; starting from scratch", file=sys.stderr)
-        if latest is not None:
-            steps, model_path, norm_path = latest
-            vecnorm = VecNormalize.load(str(norm_path), venv)
-            from stable_baselines3 import PPO, SAC, TD3
-
-            cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[args.algo]
-            model = cls.load(str(model_path), env=vecnorm, device="cpu")
-            buf = ckpt_dir / f"replay_buffer_{steps}.pkl"
-            if buf.is_file() and hasattr(model, "load_replay_buffer"):
-                model.load_replay_buffer(str(buf))
-            print(f"resuming from {model_path.name} at {model.num_timesteps} timesteps")
-            self.resumed_from = int(model.num_timesteps)
-        else:
-            vecnorm = VecNormalize(venv, gamma=float(hp.get("gamma", 0.99)), **norm)
-            model = self.build(vecnorm)
-        model.set_logger(configure(str(out), ["csv"]))
+        csv_log = _resumable_csv(out / "progress.csv", keep_until=self.resumed_from if loaded else None)
+        model.set_logger(Logger(str(out), [csv_log]))
         trainer = self
         eval_freq = int(hp.get("eval_freq", 25000))
         ckpt_freq = int(hp.get("checkpoint_freq", 50000))
@@ -240,8 +530,7 @@ class _Trainer:
                     append_eval(eval_csv, n, score)
                     if score < self.best:
                         self.best = score
-                        _save_atomic(self.model, out / "best_model.zip")
-                        _save_atomic(vecnorm, out / "vecnormalize.pkl")
+                        save_best(self.model, vecnorm, out, n)
                     plot_learning_curve(eval_csv, out / "learning_curve.png", args)
                 if n >= self.next_ckpt:
                     self.next_ckpt += ckpt_freq
@@ -260,17 +549,28 @@ class _Trainer:
 
         remaining = int(args.timesteps) - int(model.num_timesteps)
         t0 = time.perf_counter()
-        if remaining > 0:
-            model.learn(
-                total_timesteps=remaining,
-                callback=_Callback(),
-                reset_num_timesteps=latest is None,
-                progress_bar=not args.no_progress,
+        try:
+            if remaining > 0:
+                model.learn(
+                    total_timesteps=remaining,
+                    callback=_Callback(),
+                    reset_num_timesteps=loaded is None,
+                    progress_bar=not args.no_progress,
+                )
+        except KeyboardInterrupt:
+            n = int(model.num_timesteps)
+            save_checkpoint(model, vecnorm, ckpt_dir, n)
+            csv_log.close()
+            print(
+                f"train_residual: interrupted at {n} timesteps; saved {ckpt_dir / f'model_{n}.zip'}; "
+                "continue with the same command and --resume",
+                file=sys.stderr,
             )
+            return 130
         save_checkpoint(model, vecnorm, ckpt_dir, model.num_timesteps)
+        csv_log.close()
         if not (out / "best_model.zip").is_file():  # no validation yet: the final model
-            _save_atomic(model, out / "best_model.zip")
-            _save_atomic(vecnorm, out / "vecnormalize.pkl")
+            save_best(model, vecnorm, out, model.num_timesteps)
         wall = time.perf_counter() - t0
         self.timesteps = int(model.num_timesteps)
         print(
@@ -279,6 +579,42 @@ class _Trainer:
             f"wall clock); best validation {PRIMARY} = {read_best(eval_csv):.4g}"
         )
         return 0
+
+
+def _resumable_csv(path: Path, keep_until: int | None):
+    """SB3's CSV log (progress.csv) that keeps what a resumed run logged before: the rows up to
+    ``keep_until`` timesteps stay (those after the checkpoint are trained again) and the new rows
+    are appended. ``keep_until`` None starts a new file."""
+    from stable_baselines3.common.logger import CSVOutputFormat
+
+    header: list[str] = []
+    rows: list[dict[str, str]] = []
+    if keep_until is not None and path.is_file():
+        with open(path, encoding="utf-8", newline="") as fh:
+            reader = csv.DictReader(fh)
+            header = list(reader.fieldnames or [])
+            for r in reader:
+                try:
+                    steps = float(r.get("time/total_timesteps") or "nan")
+                except ValueError:
+                    continue
+                if steps <= keep_until:
+                    rows.append(r)
+    text = "".join([",".join(header) + "\n"] if header else [])
+    text += "".join(",".join(_csv_field(r.get(k)) for k in header) + "\n" for r in rows)
+    atomic_write_text(path, text)
+    fmt = CSVOutputFormat(os.devnull)
+    fmt.file.close()
+    fmt.file = open(path, "r+", encoding="utf-8")  # noqa: SIM115 - closed with the logger
+    fmt.file.seek(0, os.SEEK_END)
+    fmt.keys = header
+    return fmt
+
+
+def _csv_field(v: str | None) -> str:
+    if v is None:
+        return ""
+    return f'"{v.replace(chr(34), chr(34) * 2)}"' if ("," in v or '"' in v) else v
 
 
 def command_line(args: argparse.Namespace) -> str:
@@ -299,14 +635,20 @@ def save_checkpoint(model, vecnorm, ckpt_dir: Path, steps: int) -> None:
     _save_atomic(model, ckpt_dir / f"model_{steps}.zip")  # last: its presence marks completion
 
 
-def latest_checkpoint(ckpt_dir: Path) -> tuple[int, Path, Path] | None:
+def checkpoints(ckpt_dir: Path) -> list[tuple[int, Path, Path]]:
+    """The complete checkpoints in ``ckpt_dir``, oldest first: (steps, model zip, vecnormalize pkl)."""
     found = []
     for p in glob.glob(str(ckpt_dir / "model_*.zip")):
         m = re.search(r"model_(\d+)\.zip$", p)
         norm = ckpt_dir / f"vecnormalize_{m.group(1)}.pkl" if m else None
         if m and norm.is_file():
             found.append((int(m.group(1)), Path(p), norm))
-    return max(found) if found else None
+    return sorted(found)
+
+
+def latest_checkpoint(ckpt_dir: Path) -> tuple[int, Path, Path] | None:
+    found = checkpoints(ckpt_dir)
+    return found[-1] if found else None
 
 
 def read_best(eval_csv: Path) -> float:
@@ -356,21 +698,31 @@ def _yaml_mapping(text: str) -> dict[str, Any]:
     try:
         data = yaml.safe_load(text)
     except yaml.YAMLError as exc:
-        raise argparse.ArgumentTypeError(f"not YAML: {exc}") from None
+        raise argparse.ArgumentTypeError(f"not YAML: {' '.join(str(exc).split())}") from None
     if not isinstance(data, dict):
         raise argparse.ArgumentTypeError(f"must be a YAML mapping; got {text!r}")
     return data
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with the script's one-line errors (exit code 2)."""
+
+    def error(self, message: str):
+        print(f"train_residual: error: {message}", file=sys.stderr)
+        sys.exit(2)
+
+
 def main(argv: list[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="python -m baselines.train_residual",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--algo", choices=ALGOS, default="ppo")
     parser.add_argument("--scenario", default="paper_saturated")
-    parser.add_argument("--timesteps", type=int, default=300_000)
+    parser.add_argument(
+        "--timesteps", type=int, default=None, help="total timesteps (default: n_timesteps of the config)"
+    )
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--out", help="run folder (default runs/<algo>_<scenario>_s<seed>)")
     parser.add_argument("--resume", action="store_true", help="continue from the latest checkpoint")
@@ -391,11 +743,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
     args = parser.parse_args(argv)
     try:
-        if args.timesteps <= 0:
+        if args.timesteps is not None and args.timesteps <= 0:
             raise UsageError(f"--timesteps must be > 0; got {args.timesteps}")
         if args.seed < 0 or 1000 * args.seed + 1000 > VALIDATION_SEED:
             raise UsageError(f"--seed must be in [0, {VALIDATION_SEED // 1000 - 1}]; got {args.seed}")
-        load_scenario(args.scenario)
         if args.out is None:
             args.out = os.path.join("runs", f"{args.algo}_{args.scenario}_s{args.seed}")
         return _Trainer(args).run()

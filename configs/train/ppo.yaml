@@ -1,7 +1,16 @@
-# PPO hyper-parameters, RL-Zoo style: a `default` block, overridden per environment id and then
-# per scenario. `env_kwargs` are environment arguments the agent is trained (and evaluated) with
-# on top of the scenario's own.
-default:
+# PPO hyper-parameters of the residual agents: an RL Baselines3 Zoo hyper-parameter file.
+#
+#   python -m rl_zoo3.train --algo ppo --env CartPoleNatCoordResidual-v0 --gym-packages ctc_gym \
+#       --conf-file configs/train/ppo.yaml
+#
+# The zoo reads only the block of the environment id. `python -m baselines.train_residual` reads the
+# same block, then `ctc_gym` (the validation and checkpoint cadence of its own loop, which the zoo
+# sets on its command line: --eval-freq, --eval-episodes, --save-freq) and then the block of the
+# scenario under `ctc_gym.scenarios` (mappings such as `env_kwargs` are merged key by key).
+# `env_kwargs` are environment arguments the agent is trained (and evaluated) with on top of the
+# scenario's own; the zoo takes a scenario's arguments with --env-kwargs.
+CartPoleNatCoordResidual-v0:
+  n_timesteps: 300000
   n_envs: 8
   policy: MlpPolicy
   n_steps: 512
@@ -15,15 +24,15 @@ default:
   max_grad_norm: 0.5
   policy_kwargs: {net_arch: [64, 64], log_std_init: -2.0}
   normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0}
+  env_kwargs: {}
+ctc_gym:
   eval_freq: 25000
   eval_episodes: 2
   checkpoint_freq: 50000
-  env_kwargs: {}
-ctc_gym:CartPoleNatCoordResidual-v0: {}
-scenarios:
-  payload_heavy: {env_kwargs: {residual_scale: 0.2}}
-  friction: {env_kwargs: {residual_scale: 0.5}}
-  # A residual of up to 3 N can counter the saturated controller's wind-up (1 N reached -10 %).
-  hard: {env_kwargs: {residual_scale: 3.0}}
-  paper: {env_kwargs: {residual_scale: 0.2}}
-  random_moves: {env_kwargs: {residual_scale: 0.2}}
+  scenarios:
+    payload_heavy: {env_kwargs: {residual_scale: 0.2}}
+    friction: {env_kwargs: {residual_scale: 0.5}}
+    # A residual of up to 3 N can counter the saturated controller's wind-up (1 N reached -10 %).
+    hard: {env_kwargs: {residual_scale: 3.0}}
+    paper: {env_kwargs: {residual_scale: 0.2}}
+    random_moves: {env_kwargs: {residual_scale: 0.2}}

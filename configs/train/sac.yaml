@@ -1,5 +1,6 @@
-# SAC hyper-parameters (see ppo.yaml for the layout).
-default:
+# SAC hyper-parameters: an RL Baselines3 Zoo hyper-parameter file (see ppo.yaml for the layout).
+CartPoleNatCoordResidual-v0:
+  n_timesteps: 300000
   n_envs: 1
   policy: MlpPolicy
   learning_rate: 3.0e-4
@@ -12,11 +13,11 @@ default:
   gradient_steps: 1
   policy_kwargs: {net_arch: [256, 256], log_std_init: -2.0}
   normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0}
+  env_kwargs: {}
+ctc_gym:
   eval_freq: 25000
   eval_episodes: 2
   checkpoint_freq: 50000
-  env_kwargs: {}
-ctc_gym:CartPoleNatCoordResidual-v0: {}
-scenarios:
-  payload_heavy: {env_kwargs: {residual_scale: 0.2}}
-  friction: {env_kwargs: {residual_scale: 0.5}}
+  scenarios:
+    payload_heavy: {env_kwargs: {residual_scale: 0.2}}
+    friction: {env_kwargs: {residual_scale: 0.5}}

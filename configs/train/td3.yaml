@@ -1,5 +1,6 @@
-# TD3 hyper-parameters (see ppo.yaml for the layout).
-default:
+# TD3 hyper-parameters: an RL Baselines3 Zoo hyper-parameter file (see ppo.yaml for the layout).
+CartPoleNatCoordResidual-v0:
+  n_timesteps: 300000
   n_envs: 1
   policy: MlpPolicy
   learning_rate: 1.0e-3
@@ -10,14 +11,15 @@ default:
   gamma: 0.99
   train_freq: 1
   gradient_steps: 1
-  action_noise_std: 0.05
+  noise_type: normal
+  noise_std: 0.05
   policy_kwargs: {net_arch: [256, 256]}
   normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0}
+  env_kwargs: {}
+ctc_gym:
   eval_freq: 25000
   eval_episodes: 2
   checkpoint_freq: 50000
-  env_kwargs: {}
-ctc_gym:CartPoleNatCoordResidual-v0: {}
-scenarios:
-  payload_heavy: {env_kwargs: {residual_scale: 0.2}}
-  friction: {env_kwargs: {residual_scale: 0.5}}
+  scenarios:
+    payload_heavy: {env_kwargs: {residual_scale: 0.2}}
+    friction: {env_kwargs: {residual_scale: 0.5}}
