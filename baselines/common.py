@@ -66,7 +66,12 @@ class ReferenceControllerPolicy:
 
 
 class AgentPolicy:
-    """A trained residual agent: an SB3 model file plus its observation-normalisation stats."""
+    """A trained residual agent: an SB3 model file plus its observation-normalisation stats.
+
+    An agent folder is code: loading it unpickles ``vecnormalize.pkl`` and the objects in the
+    model zip, which can run anything. Load only folders from sources you trust. A damaged folder
+    (an unreadable zip, pickle or YAML, an unknown ``algo.txt``, a model/stats pair that does not
+    match its ``best.yml``) is a :class:`UsageError` naming the file."""
 
     env_id = RESIDUAL_ID
 
@@ -79,21 +84,44 @@ class AgentPolicy:
         from stable_baselines3 import PPO, SAC, TD3
 
         algo = _read_algo(path)
-        self.model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(str(path), device="cpu")
         stats = path.with_name(
             path.stem.replace("best_model", "vecnormalize").replace("model", "vecnormalize") + ".pkl"
         )
+        if path.stem == "best_model":
+            _check_pair(path, stats)
+        try:
+            self.model = {"ppo": PPO, "sac": SAC, "td3": TD3}[algo].load(str(path), device="cpu")
+        except Exception as exc:  # noqa: BLE001 - zipfile, pickle, torch, SB3: one line naming the file
+            raise UsageError(f"{path}: not a loadable {algo} model ({_one_line(exc)})") from None
         self.obs_rms = None
         if stats.is_file():
-            with open(stats, "rb") as fh:
-                vn = pickle.load(fh)
-            self.obs_rms, self.clip_obs, self.epsilon = vn.obs_rms, vn.clip_obs, vn.epsilon
+            try:
+                with open(stats, "rb") as fh:
+                    vn = pickle.load(fh)
+                self.obs_rms, self.clip_obs, self.epsilon = vn.obs_rms, float(vn.clip_obs), float(vn.epsilon)
+                shape = np.shape(self.obs_rms.mean)
+            except Exception as exc:  # noqa: BLE001 - any unpickling failure
+                raise UsageError(f"{stats}: not VecNormalize statistics ({_one_line(exc)})") from None
+            if shape != self.model.observation_space.shape:
+                raise UsageError(
+                    f"{stats}: statistics of shape {shape}, the model observes "
+                    f"{self.model.observation_space.shape}"
+                )
         self.name = path.parent.name if path.stem == "best_model" else path.stem
         extra = path.with_name("env_kwargs.yml")
         self.env_kwargs = {}
         if extra.is_file():
-            with open(extra, encoding="utf-8") as fh:
-                self.env_kwargs = yaml.safe_load(fh) or {}
+            try:
+                with open(extra, encoding="utf-8") as fh:
+                    self.env_kwargs = yaml.safe_load(fh) or {}
+            except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+                raise UsageError(f"{extra}: not YAML ({_one_line(exc)})") from None
+            if not isinstance(self.env_kwargs, dict):
+                raise UsageError(f"{extra}: must be a mapping of environment arguments")
+            try:
+                gym.make(RESIDUAL_ID, **self.env_kwargs).close()
+            except (TypeError, ValueError) as exc:
+                raise UsageError(f"{extra}: {' '.join(str(exc).split())}") from None
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         obs = np.asarray(obs, dtype=np.float64)
@@ -107,11 +135,62 @@ class AgentPolicy:
         return action, state
 
 
+ALGOS = ("ppo", "sac", "td3")
+#: Written by ``baselines.train_residual`` beside best_model.zip: the SHA-256 of the model and
+#: of its vecnormalize.pkl, recorded before the pair is renamed into place.
+PAIR_FILE = "best.yml"
+
+
+def _one_line(exc: BaseException) -> str:
+    text = " ".join(str(exc).split())
+    return f"{type(exc).__name__}: {text[:200]}" if text else type(exc).__name__
+
+
+def _sha256(path: Path) -> str:
+    import hashlib
+
+    with open(path, "rb") as fh:
+        return hashlib.file_digest(fh, "sha256").hexdigest()
+
+
+def _check_pair(model: Path, stats: Path) -> None:
+    """Refuse a best_model.zip / vecnormalize.pkl pair that is not the one its best.yml records,
+    and a model without the statistics its config.yml says it was trained with."""
+    record = model.with_name(PAIR_FILE)
+    if record.is_file():
+        try:
+            want = yaml.safe_load(record.read_text(encoding="utf-8"))
+        except (OSError, UnicodeDecodeError, yaml.YAMLError) as exc:
+            raise UsageError(f"{record}: not YAML ({_one_line(exc)})") from None
+        if not isinstance(want, dict):
+            raise UsageError(f"{record}: must map best_model.zip and vecnormalize.pkl to their SHA-256")
+        for f in (model, stats):
+            if f.name in want and (not f.is_file() or _sha256(f) != want[f.name]):
+                raise UsageError(
+                    f"{f}: not the file {record.name} records (a save interrupted between the "
+                    "model and its statistics?); use a checkpoint pair from checkpoints/ instead"
+                )
+    config = model.with_name("config.yml")
+    if not stats.is_file() and config.is_file():
+        try:
+            normalize = (yaml.safe_load(config.read_text(encoding="utf-8")) or {}).get("normalize")
+        except (OSError, UnicodeDecodeError, yaml.YAMLError, AttributeError):
+            normalize = None
+        if normalize:
+            raise UsageError(f"{stats}: missing, and {config.name} says the model was trained normalised")
+
+
 def _read_algo(path: Path) -> str:
     meta = path.with_name("algo.txt")
     if meta.is_file():
-        return meta.read_text().strip()
-    for algo in ("ppo", "sac", "td3"):
+        try:
+            algo = meta.read_text(encoding="utf-8").strip()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise UsageError(f"{meta}: unreadable ({_one_line(exc)})") from None
+        if algo not in ALGOS:
+            raise UsageError(f"{meta}: unknown algorithm {algo[:40]!r}; allowed: {', '.join(ALGOS)}")
+        return algo
+    for algo in ALGOS:
         if algo in path.name.lower() or algo in path.parent.name.lower():
             return algo
     return "ppo"

@@ -1,6 +1,10 @@
 """Copy a training run's best model and its records into baselines/models/<name>/.
 
 python -m baselines.ship runs/ppo_paper_saturated_s0 --as paper_saturated
+
+The shipped command.txt is the run's command with a portable run folder
+(``--out runs/<algo>_<scenario>_s<seed>``, no ``--resume``): a sweep trial's own folder is a
+temporary one of the machine that trained it.
 """
 
 from __future__ import annotations
@@ -9,21 +13,36 @@ import argparse
 import shutil
 import sys
 from pathlib import Path
+from typing import Any
 
-from .common import MODEL_DIR
+import yaml
+
+from ctc_gym._io import atomic_write_text
+
+from .common import MODEL_DIR, PAIR_FILE
 
 FILES = (
     "best_model.zip",
     "vecnormalize.pkl",
+    PAIR_FILE,
     "env_kwargs.yml",
     "algo.txt",
     "config.yml",
     "args.yml",
-    "command.txt",
     "eval.csv",
     "learning_curve.png",
     "attempts.txt",  # sweep trials: how often the trial started, and from which checkpoint
 )
+
+
+def portable_command(run_args: dict[str, Any]) -> str:
+    """The ``baselines.train_residual`` command that makes the run of ``run_args`` (its args.yml)
+    in ``runs/<algo>_<scenario>_s<seed>``."""
+    from .train_residual import command_line
+
+    args = argparse.Namespace(**{**run_args, "resume": False})
+    args.out = f"runs/{args.algo}_{args.scenario}_s{args.seed}"
+    return command_line(args)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -42,6 +61,13 @@ def main(argv: list[str] | None = None) -> int:
     for f in FILES:
         if (args.run / f).is_file():
             shutil.copy2(args.run / f, dest / f)
+        elif f == PAIR_FILE and (dest / f).is_file():  # the record of the agent shipped before
+            (dest / f).unlink()
+    if (args.run / "args.yml").is_file():
+        run_args = yaml.safe_load((args.run / "args.yml").read_text(encoding="utf-8"))
+        atomic_write_text(dest / "command.txt", portable_command(run_args) + "\n")
+    elif (args.run / "command.txt").is_file():
+        shutil.copy2(args.run / "command.txt", dest / "command.txt")
     print(f"shipped {args.run} as {dest}")
     return 0
 

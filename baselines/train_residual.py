@@ -56,7 +56,17 @@ import yaml
 from ctc_gym._io import atomic_path, atomic_write_text
 from ctc_gym.scoring import PRIMARY, summarize
 
-from .common import RESIDUAL_ID, ROOT, UsageError, load_scenario, rollout, scenario_names
+from .common import (
+    PAIR_FILE,
+    RESIDUAL_ID,
+    ROOT,
+    UsageError,
+    _one_line,
+    _sha256,
+    load_scenario,
+    rollout,
+    scenario_names,
+)
 
 ALGOS = ("ppo", "sac", "td3")
 VALIDATION_SEED = 90_000
@@ -289,17 +299,6 @@ def _save_atomic(obj, path: Path, method: str = "save") -> None:
         getattr(obj, method)(tmp)
 
 
-def _sha256(path: str | os.PathLike) -> str:
-    import hashlib
-
-    with open(path, "rb") as fh:
-        return hashlib.file_digest(fh, "sha256").hexdigest()
-
-
-#: Beside best_model.zip and vecnormalize.pkl: the SHA-256 of both, written before them.
-PAIR_FILE = "best.yml"
-
-
 def save_best(model, vecnorm, out: Path, steps: int) -> None:
     """Write best_model.zip and vecnormalize.pkl as one unit: both go to temporary files, then
     best.yml records their SHA-256, then both are renamed into place. A death at any point leaves
@@ -328,11 +327,6 @@ def remove_stale_temp_files(folder: Path) -> list[Path]:
 
 
 Reporter = Callable[[dict[str, Any]], None]
-
-
-def _one_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split())
-    return f"{type(exc).__name__}: {text[:200]}" if text else type(exc).__name__
 
 
 class _Trainer:
@@ -712,7 +706,8 @@ class _Parser(argparse.ArgumentParser):
         sys.exit(2)
 
 
-def main(argv: list[str] | None = None) -> int:
+def build_parser() -> argparse.ArgumentParser:
+    """The command line of this script (one-line errors, exit code 2)."""
     parser = _Parser(
         prog="python -m baselines.train_residual",
         description=__doc__,
@@ -741,7 +736,11 @@ def main(argv: list[str] | None = None) -> int:
         help='hyper-parameter overrides, e.g. "{learning_rate: 1.0e-4, n_envs: 4}"',
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
-    args = parser.parse_args(argv)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
     try:
         if args.timesteps is not None and args.timesteps <= 0:
             raise UsageError(f"--timesteps must be > 0; got {args.timesteps}")

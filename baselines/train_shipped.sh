@@ -1,14 +1,23 @@
 #!/usr/bin/env bash
-# Train the shipped residual agents (PPO, seed 0, 2M steps each), two at a time, resumable:
-# rerunning continues every run from its latest checkpoint. Logs: runs/<run>/train.log.
+# Train the shipped residual agents again: each is the command in baselines/models/<scenario>/command.txt
+# (PPO, configs/train/ppo.yaml, the seed the multi-seed sweep configs/sweeps/shipped.yaml selected),
+# two at a time, resumable: rerunning continues every run from its newest checkpoint (--resume).
+# Logs: runs/<run>/train.log. Ship a result with
+#   python -m baselines.ship runs/ppo_paper_s3 --as paper
 set -euo pipefail
 cd "$(dirname "$0")/.."
-STEPS=${STEPS:-2000000}
 run() {
-  local scen=$1
-  mkdir -p "runs/ppo_${scen}_s0"
-  python -m baselines.train_residual --algo ppo --scenario "$scen" --timesteps "$STEPS" --seed 0 \
-    --out "runs/ppo_${scen}_s0" --resume --no-progress > "runs/ppo_${scen}_s0/train.log" 2>&1
+  local out=$1
+  shift
+  mkdir -p "$out"
+  python -m baselines.train_residual "$@" --out "$out" --resume --no-progress > "$out/train.log" 2>&1
 }
-run paper_saturated & run payload_heavy & wait
-run friction & run hard & wait
+run runs/ppo_paper_s3 --algo ppo --scenario paper --timesteps 1000000 --seed 3 &
+run runs/ppo_random_moves_s1 --algo ppo --scenario random_moves --timesteps 1000000 --seed 1 &
+wait
+run runs/ppo_payload_heavy_s1 --algo ppo --scenario payload_heavy --timesteps 2000000 --seed 1 &
+run runs/ppo_friction_s0 --algo ppo --scenario friction --timesteps 2000000 --seed 0 &
+wait
+run runs/ppo_paper_saturated_s3 --algo ppo --scenario paper_saturated --timesteps 3000000 --seed 3 &
+run runs/ppo_hard_s0 --algo ppo --scenario hard --timesteps 2000000 --seed 0 --env-kwargs '{residual_scale: 3.0}' &
+wait
