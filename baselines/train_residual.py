@@ -22,16 +22,16 @@ seed S uses 1000·S + i; validation episodes use 90000 + j; the held-out test se
 
 The same files train in RL Baselines3 Zoo (its own loop, its own evaluation by reward):
 
-    python -m rl_zoo3.train --algo ppo --env CartPoleNatCoordResidual-v0 --gym-packages ctc_gym \
+    python -m rl_zoo3.train --algo ppo --env CartPoleNatCoordResidual-v0 --gym-packages ctc_gym \\
         --conf-file configs/train/ppo.yaml -f logs
-    python -m rl_zoo3.enjoy --algo ppo --env CartPoleNatCoordResidual-v0 --gym-packages ctc_gym \
+    python -m rl_zoo3.enjoy --algo ppo --env CartPoleNatCoordResidual-v0 --gym-packages ctc_gym \\
         -f logs --no-render -n 1500
 
-``rl_zoo3.record_video`` has no ``--gym-packages``; import the package first:
+``rl_zoo3.record_video`` has no ``--gym-packages`` (and needs ``moviepy``); run it as a module
+after importing the package:
 
-    python -c "import sys, runpy, ctc_gym; sys.argv[0] = 'record_video'; \
-        runpy.run_module('rl_zoo3.record_video', run_name='__main__')" \
-        --algo ppo --env CartPoleNatCoordResidual-v0 -f logs -n 1500
+    python -c "import runpy, ctc_gym; runpy.run_module('rl_zoo3.record_video', run_name='__main__')" \\
+        --algo ppo --env CartPoleNatCoordResidual-v0 -f logs -n 1500 -o videos
 """
 
 from __future__ import annotations
