@@ -29,6 +29,7 @@ FILES = (
     "algo.txt",
     "config.yml",
     "args.yml",
+    "command.txt",  # replaced by the portable command when shipped
     "eval.csv",
     "learning_curve.png",
     "attempts.txt",  # sweep trials: how often the trial started, and from which checkpoint
@@ -66,8 +67,6 @@ def main(argv: list[str] | None = None) -> int:
     if (args.run / "args.yml").is_file():
         run_args = yaml.safe_load((args.run / "args.yml").read_text(encoding="utf-8"))
         atomic_write_text(dest / "command.txt", portable_command(run_args) + "\n")
-    elif (args.run / "command.txt").is_file():
-        shutil.copy2(args.run / "command.txt", dest / "command.txt")
     print(f"shipped {args.run} as {dest}")
     return 0
 

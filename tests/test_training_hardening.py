@@ -376,3 +376,21 @@ def test_train_shipped_sh_runs_the_shipped_commands():
         expected[argv[out + 1]] = argv[:out] + argv[out + 2 :]
     assert calls == expected
     assert os.access(ROOT / "baselines" / "train_shipped.sh", os.R_OK)
+
+
+def test_ship_copies_the_pair_record_and_writes_a_portable_command(base_run, tmp_path, monkeypatch):
+    from baselines import ship
+
+    run = tmp_path / "trial" / "run"  # as in a sweep trial: the run folder is somewhere temporary
+    shutil.copytree(base_run, run)
+    monkeypatch.setattr(ship, "MODEL_DIR", tmp_path / "models")
+    assert ship.main([str(run), "--as", "paper"]) == 0
+    dest = tmp_path / "models" / "paper"
+    assert (dest / "best.yml").read_bytes() == (run / "best.yml").read_bytes()
+    command = (dest / "command.txt").read_text().strip()
+    argv = shlex.split(command)
+    assert argv[:3] == ["python", "-m", "baselines.train_residual"] and "--resume" not in argv
+    args = tr.build_parser().parse_args(argv[3:])
+    assert (args.algo, args.scenario, args.timesteps, args.seed) == ("ppo", "paper", 1024, 2)
+    assert args.out == "runs/ppo_paper_s2" and args.hp == yaml.safe_load(TINY)
+    AgentPolicy(dest)
