@@ -11,6 +11,10 @@ DIR/results.md (scenario × policy tables of the primary score, RMS x2 error in 
 peak force and its largest deviation from the analytical force, in N),
 DIR/<scenario>.png (payload error and force of each policy, first episode, with the analytical
 force) and DIR/summary.png.
+
+An agent folder is code: loading it unpickles its vecnormalize.pkl and the objects in its model
+zip, which can run anything; evaluate only agents from sources you trust. A damaged agent folder
+is a one-line error naming the file (exit code 2).
 """
 
 from __future__ import annotations
