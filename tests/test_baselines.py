@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from baselines.common import MODEL_DIR, shipped_agents
+from baselines.common import MODEL_DIR, AgentPolicy, shipped_agents
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -112,9 +112,11 @@ def test_train_smoke_and_resume_continues(tmp_path):
         "progress.csv",
         "best_model.zip",
         "vecnormalize.pkl",
+        "best.yml",
         "checkpoints/model_4096.zip",
     ):
         assert (out / name).is_file(), name
+    AgentPolicy(out)  # the pair matches its record
     p = _run(
         "baselines.train_residual",
         "--algo",

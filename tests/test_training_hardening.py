@@ -95,11 +95,17 @@ def test_bad_config_file_names_the_file_and_key(tmp_path, monkeypatch):
 )
 def test_integer_fields_accept_exactly_positive_integers(key, value):
     ok = isinstance(value, int) and not isinstance(value, bool) and value >= 1
+    hp = {key: value} if key == "n_envs" else {key: value, "n_envs": 8}  # n_steps * n_envs >= 2
     if ok:
-        tr.check_hyperparams("ppo", {key: value}, "--hp")
+        tr.check_hyperparams("ppo", hp, "--hp")
     else:
         with pytest.raises(UsageError, match=key):
-            tr.check_hyperparams("ppo", {key: value}, "--hp")
+            tr.check_hyperparams("ppo", hp, "--hp")
+
+
+def test_ppo_needs_two_steps_per_update():
+    with pytest.raises(UsageError, match=r"n_steps \* n_envs must be >= 2"):
+        tr.check_hyperparams("ppo", {"n_steps": 1, "n_envs": 1}, "--hp")
 
 
 @settings(max_examples=60, deadline=None)
