@@ -10,6 +10,8 @@ from typing import Any
 
 import numpy as np
 
+from .linear import linear_model
+
 
 class LQRTrackingPolicy:
     """A classical alternative: discrete LQR on the cart-pole linearised about the hanging
@@ -30,7 +32,6 @@ class LQRTrackingPolicy:
 
     def __init__(self, env: Any, q_x2: float = 1e4, q_rate: float = 1.0, r: float = 1.0) -> None:
         from scipy.linalg import solve_discrete_are
-        from scipy.signal import cont2discrete
 
         base = getattr(env, "unwrapped", env)
         opts = base.options
@@ -40,12 +41,8 @@ class LQRTrackingPolicy:
         self.slices = base.obs_slices
         m = opts.nominal
         m1, m2, L, g = m.m1, m.m2, m.L, m.g
-        A = np.array(
-            [[0, 0, 1, 0], [0, 0, 0, 1], [0, m2 * g / m1, 0, 0], [0, -(m1 + m2) * g / (m1 * L), 0, 0]],
-            dtype=float,
-        )
-        B = np.array([[0], [0], [1 / m1], [-1 / (m1 * L)]])
-        Ad, Bd, *_ = cont2discrete((A, B, np.eye(4), np.zeros((4, 1))), opts.h, method="zoh")
+        Ad, bd, _ = linear_model(m1, m2, L, g, 0.0, opts.h)
+        Bd = bd.reshape(4, 1)
         c = np.array([[1.0, L, 0, 0]])
         Q = q_x2 * c.T @ c + q_rate * np.diag([0, 0, 1, 1]) + 1e-6 * np.eye(4)
         R = np.array([[r]])
@@ -62,7 +59,8 @@ class LQRTrackingPolicy:
         )
         t = traj.time_grid(self.options.h)
         ref = self.options.nominal.analytical_reference(traj, t)
-        self._table = np.column_stack([ref.x1, ref.psi, ref.qdot[:, 0], ref.psidot, ref.force])
+        psi = ref.derived["psi"]
+        self._table = np.column_stack([ref.coordinate("x1"), psi.value, ref.qdot[:, 0], psi.rate, ref.force])
 
     def on_reset(self, info: dict) -> None:
         self.reset(info["trajectory"])

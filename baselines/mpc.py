@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .limits import linear_model
+from .linear import linear_model
 
 
 class MPCPolicy:
@@ -106,7 +106,10 @@ class MPCPolicy:
         )
         t = traj.time_grid(self.options.h)
         ref = self.options.nominal.analytical_reference(traj, t)
-        tab = np.column_stack([ref.x1, ref.psi, ref.qdot[:, 0], ref.psidot, np.ravel(ref.force)])
+        psi = ref.derived["psi"]
+        tab = np.column_stack(
+            [ref.coordinate("x1"), psi.value, ref.qdot[:, 0], psi.rate, np.ravel(ref.force)]
+        )
         self._table = np.vstack([tab, np.repeat(tab[-1:], self.H + 1, axis=0)])
 
     def on_reset(self, info: dict) -> None:

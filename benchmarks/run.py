@@ -186,7 +186,7 @@ def main(argv: list[str] | None = None) -> None:
     calls, repeats = (2000, 5) if args.quick else (20000, 7)
 
     from ctc_gym.config import Config
-    from ctc_gym.reference import solve_reference
+    from ctc_gym.models.cartpole import solve_reference
     from ctc_gym.reproduce import CONFIG_DIR, default_configs, reproduce
 
     cfg = Config.from_yaml(CONFIG_DIR / "paper.yaml")

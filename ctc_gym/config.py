@@ -34,7 +34,9 @@ from typing import Any
 
 import numpy as np
 
+from . import _bundled
 from ._validation import gain_matrix, in_range
+from ._yaml import MAX_YAML_BYTES, MAX_YAML_DEPTH, _clip, load_yaml_text
 from .controller import ComputedTorqueController
 from .models.base import NatCoordModel
 from .models.cartpole import CartPoleModel
@@ -93,90 +95,12 @@ MAX_STEPS = 200_001
 MAX_LIST = 100
 #: A config's name: the stem of its output files.
 NAME_PATTERN = re.compile(r"[A-Za-z0-9_][A-Za-z0-9_.+=-]{0,63}")
-#: YAML limits (see the module docstring).
-MAX_YAML_BYTES = 64 * 1024
-MAX_YAML_DEPTH = 32
-MAX_YAML_NODES = 10_000
 
 
 def _short(value: Any, limit: int = 60) -> str:
     """``repr(value)`` cut to ``limit`` characters (error messages never print huge values)."""
     text = repr(value)
     return text if len(text) <= limit else text[: limit - 3] + "..."
-
-
-def _clip(message: str, limit: int = 400) -> str:
-    """One line of at most ``limit`` characters."""
-    message = " ".join(str(message).split())
-    return message if len(message) <= limit else message[: limit - 3] + "..."
-
-
-# ---------------------------------------------------------------------------- YAML
-def load_yaml_text(text: str, label: str) -> Any:
-    """Parse one YAML document safely (plain data only, see the module docstring).
-
-    Raises ``ValueError`` ("<label>: ...", one line) on malformed YAML, a tag that is not plain
-    data (``!!python/object``, ...), nesting deeper than ``MAX_YAML_DEPTH``, aliases expanding to
-    more than ``MAX_YAML_NODES`` nodes, or a document over ``MAX_YAML_BYTES``.
-    """
-    import yaml
-
-    if len(text.encode("utf-8", "surrogatepass")) > MAX_YAML_BYTES:
-        raise ValueError(f"{label}: the document is larger than {MAX_YAML_BYTES} bytes")
-
-    class _LimitError(Exception):
-        pass
-
-    class Loader(yaml.SafeLoader):
-        depth = 0
-
-        def compose_node(self, parent, index):  # PyYAML's signature
-            Loader.depth += 1
-            try:
-                if Loader.depth > MAX_YAML_DEPTH:
-                    raise _LimitError(f"nesting deeper than {MAX_YAML_DEPTH} levels")
-                return super().compose_node(parent, index)
-            finally:
-                Loader.depth -= 1
-
-    def expanded(node: Any, seen: dict[int, int], stack: set[int]) -> int:
-        key = id(node)
-        if key in seen:
-            return seen[key]
-        if key in stack:
-            raise _LimitError("a recursive alias")
-        stack.add(key)
-        total = 1
-        if isinstance(node, yaml.SequenceNode):
-            total += sum(expanded(v, seen, stack) for v in node.value)
-        elif isinstance(node, yaml.MappingNode):
-            total += sum(expanded(k, seen, stack) + expanded(v, seen, stack) for k, v in node.value)
-        stack.discard(key)
-        if total > MAX_YAML_NODES:
-            raise _LimitError(f"more than {MAX_YAML_NODES} values once aliases are expanded")
-        seen[key] = total
-        return total
-
-    loader = None
-    try:
-        loader = Loader(text)  # the reader refuses non-printable characters here
-        node = loader.get_single_node()
-        if node is None:
-            return None
-        expanded(node, {}, set())
-        return loader.construct_document(node)
-    except _LimitError as exc:
-        raise ValueError(f"{label}: refused YAML: {exc}") from None
-    except yaml.MarkedYAMLError as exc:
-        mark = exc.problem_mark or exc.context_mark
-        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else ""
-        what = exc.problem or exc.context or "malformed document"
-        raise ValueError(_clip(f"{label}: invalid YAML{where}: {what}")) from None
-    except (yaml.YAMLError, RecursionError) as exc:
-        raise ValueError(_clip(f"{label}: invalid YAML: {exc}")) from None
-    finally:
-        if loader is not None:
-            loader.dispose()
 
 
 def _check_plain(value: Any, where: str, depth: int = 0) -> None:
@@ -377,15 +301,13 @@ class Config:
         name defaults to the file's stem. Errors are one-line ``ValueError`` /
         ``FileNotFoundError`` messages starting with the path.
         """
-        from . import configs
-
         label = os.fspath(path)
         if isinstance(label, bytes):
             label = os.fsdecode(label)
         stem = os.path.splitext(os.path.basename(label))[0]
-        bundled = configs.case_names()
+        bundled = _bundled.case_names()
         if isinstance(path, str) and path in bundled:
-            text = configs.read_text(path)
+            text = _bundled.read_text(path)
         else:
             if not os.path.isfile(label):
                 what = "a file" if os.path.exists(label) else "found"

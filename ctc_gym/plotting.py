@@ -13,6 +13,7 @@ import os
 import numpy as np
 
 from ._io import atomic_path
+from .models.base import input_labels
 
 
 def plot_case(result, path: str | os.PathLike) -> None:
@@ -56,8 +57,6 @@ def plot_case(result, path: str | os.PathLike) -> None:
             [s for k in lam_keys for s in ((f"{k}an", f"{k}an", "k-", 2.2), (f"{k}d", f"{k}d", "C0--", 1.4))],
         )
     )
-    from .reproduce import input_labels
-
     ulabels = input_labels(model)
     for lab, uname in zip(ulabels, model.input_names):
         series = []

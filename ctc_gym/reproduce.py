@@ -24,6 +24,7 @@ import numpy as np
 from . import configs as _configs
 from ._io import atomic_path, atomic_write_text, clean_stale_temp
 from .config import Config
+from .models.base import input_labels
 
 #: The folder of the bundled cases (``ctc_gym/configs``) when the package is installed on disk;
 #: prefer :func:`ctc_gym.configs.load` (works from any installation).
@@ -37,11 +38,6 @@ class CaseResult:
     config: Config
     columns: dict[str, np.ndarray]
     metrics: dict[str, Any]
-
-
-def input_labels(model) -> list[str]:
-    """Column labels of the inputs: ``F`` for a single input, else the model's input names."""
-    return ["F"] if model.l == 1 else list(model.input_names)
 
 
 def simulate(config: Config, epsilon_reference: bool = False) -> CaseResult:

@@ -160,3 +160,16 @@ def test_crane_refuses_impossible_paths():
     bad["model"] = {"mass": 2}
     with pytest.raises(ValueError, match="mass"):
         Config.from_dict(bad)
+
+
+def test_reference_rope_angle_derivatives_are_exact():
+    """The crane's reference gives θ, θ̇, θ̈ in closed form: they match finite differences of θ."""
+    from ctc_gym.models.crane import CraneHoistModel
+
+    model = CraneHoistModel()
+    traj = model.trajectory_from_dict({})
+    t = np.arange(0.0, 15.0, 1e-3)
+    theta = model.analytical_reference(traj, t).derived["theta"]
+    assert np.allclose(np.gradient(theta.value, t)[2:-2], theta.rate[2:-2], atol=1e-6)
+    assert np.allclose(np.gradient(theta.rate, t)[2:-2], theta.accel[2:-2], atol=1e-5)
+    assert np.allclose(theta.value, model.derived(model.analytical_reference(traj, t).q)["theta"])

@@ -4,8 +4,8 @@ from scipy.integrate import solve_ivp
 from scipy.interpolate import CubicSpline
 
 from ctc_gym.models import CartPoleModel
+from ctc_gym.models.cartpole import epsilon_reference, solve_reference
 from ctc_gym.plant import Plant
-from ctc_gym.reference import epsilon_reference, solve_reference
 from ctc_gym.trajectory import ArctanTrajectory, Move
 
 
@@ -24,7 +24,7 @@ def test_residual_of_eq27_by_independent_finite_differences(model, trajectory):
     dt = 1e-3
     t = np.arange(0.0, 15.0 + dt / 2, dt)
     r = solve_reference(model, trajectory, t)
-    x1, psi = r.x1, r.psi
+    x1, psi = r.coordinate("x1"), r.derived["psi"].value
     d2 = lambda y: (-y[4:] + 16 * y[3:-1] - 30 * y[2:-2] + 16 * y[1:-3] - y[:-4]) / (12 * dt**2)  # noqa: E731
     res27 = np.cos(psi[2:-2]) * d2(x1) + model.L * d2(psi) + model.g * np.sin(psi[2:-2])
     assert np.max(np.abs(res27)) <= 1e-6
@@ -36,7 +36,8 @@ def test_residual_of_eq27_by_independent_finite_differences(model, trajectory):
 def test_reference_peak_force_and_start_state(ref):
     # docs/paper_notes.md: the reference's peak force is 0.727 N (0.3554 N is 49 % of it).
     assert np.max(np.abs(ref.force)) == pytest.approx(0.727, abs=1e-3)
-    assert abs(ref.psi[0]) < 1e-3 and ref.psi[0] < 0  # the payload lags the accelerating cart
+    psi0 = ref.derived["psi"].value[0]
+    assert abs(psi0) < 1e-3 and psi0 < 0  # the payload lags the accelerating cart
     assert np.allclose(ref.lam[0], 9.81, atol=1e-4)  # hanging at rest: λ = m2 g / L
 
 

@@ -40,6 +40,7 @@ built once in Python by the model class.
 from __future__ import annotations
 
 from collections.abc import Callable
+from dataclasses import dataclass, field
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
@@ -53,6 +54,47 @@ GRAVITY_RANGE = (0.1, 100.0)  # [m/s^2]
 VISCOUS_RANGE = (0.0, 1e3)  # [N s/m]
 COULOMB_RANGE = (0.0, 1e3)  # [N]
 SMOOTHING_RANGE = (1e-6, 10.0)  # [m/s]
+
+
+class Derived(NamedTuple):
+    """A named quantity derived from q along a reference (an angle, say), sampled like it:
+    ``value`` (N,), and its first and second time derivatives (N,) where the system has them."""
+
+    value: np.ndarray
+    rate: np.ndarray | None = None
+    accel: np.ndarray | None = None
+
+
+@dataclass(frozen=True)
+class ReferenceTrajectory:
+    """An analytical (exact inverse-dynamics) trajectory of any system, sampled at ``t`` (N,) [s].
+
+    ``q``, ``qdot``, ``qddot`` (N, n): coordinates and their derivatives, in the model's order
+    and units (``coordinate_names``); ``force`` (N,) for one input, else (N, l): the inputs u;
+    ``lam`` (N,) for one constraint, else (N, m): the Lagrange multipliers; ``derived``: the
+    model's named derived quantities (``NatCoordModel.derived_names``) with their derivatives;
+    ``residual``: the largest residual of the equations the reference was checked against (the
+    system's own measure, documented by its model); ``iterations``: iterations its solver used
+    (0 for a closed form); ``extras``: anything else a system reports.
+    """
+
+    t: np.ndarray
+    q: np.ndarray
+    qdot: np.ndarray
+    qddot: np.ndarray
+    force: np.ndarray
+    lam: np.ndarray
+    residual: float
+    iterations: int
+    coordinate_names: tuple[str, ...]
+    derived: dict[str, Derived] = field(default_factory=dict)
+    extras: dict = field(default_factory=dict)
+
+    def coordinate(self, name: str) -> np.ndarray:
+        """The samples (N,) of one coordinate, by name (e.g. ``"x1"``)."""
+        if name not in self.coordinate_names:
+            raise ValueError(f"unknown coordinate {name!r}; the reference has {list(self.coordinate_names)}")
+        return self.q[:, self.coordinate_names.index(name)]
 
 
 class ModelKernels(NamedTuple):
@@ -242,3 +284,8 @@ class NatCoordModel:
     def __repr__(self) -> str:
         args = ", ".join(f"{k}={v:g}" for k, v in self.as_dict().items())
         return f"{type(self).__name__}({args})"
+
+
+def input_labels(model: NatCoordModel) -> list[str]:
+    """Column labels of the inputs: ``F`` for a single input, else the model's input names."""
+    return ["F"] if model.l == 1 else list(model.input_names)

@@ -32,8 +32,10 @@ from .base import (
     MASS_RANGE,
     SMOOTHING_RANGE,
     VISCOUS_RANGE,
+    Derived,
     ModelKernels,
     NatCoordModel,
+    ReferenceTrajectory,
 )
 
 _M1, _M2, _MW, _G, _VISC, _COUL, _VEPS = range(7)
@@ -256,8 +258,6 @@ def flat_reference(model: CraneHoistModel, trajectory, t: np.ndarray, midpoints:
     ``midpoints`` is accepted for interface compatibility (the solution is algebraic: there is no
     iteration to check).
     """
-    from ..reference import ReferenceTrajectory
-
     t = np.asarray(t, dtype=np.float64).reshape(-1)
     K = 4
     with np.errstate(all="ignore"):  # a path too steep overflows: refused below
@@ -310,17 +310,23 @@ def flat_reference(model: CraneHoistModel, trajectory, t: np.ndarray, midpoints:
             f"trajectory: the crane's reference does not satisfy its equations of motion "
             f"(residual {residual:.3g}); the path is too steep"
         )
-    theta = np.arctan2(xd[0, 0] - x1, -xd[0, 1])
+    # rope angle θ = atan2(a, b), a = x2 − x1, b = −z2, and its exact derivatives
+    a, ad, add = xd[0, 0] - x1, xd[1, 0] - v1, xd[2, 0] - a1
+    b, bd, bdd = -xd[0, 1], -xd[1, 1], -xd[2, 1]
+    r2 = a * a + b * b
+    num = ad * b - a * bd
+    theta = np.arctan2(a, b)
+    theta_d = num / r2
+    theta_dd = ((add * b - a * bdd) * r2 - num * 2.0 * (a * ad + b * bd)) / (r2 * r2)
     return ReferenceTrajectory(
         t=t,
         q=q,
         qdot=qd,
         qddot=qdd,
-        psi=theta,
-        psidot=np.gradient(theta, t) if N > 1 else np.zeros(N),
-        psiddot=np.zeros(N),
         force=u,
         lam=lam,
         residual=residual,
         iterations=0,
+        coordinate_names=model.coordinate_names,
+        derived={"theta": Derived(theta, theta_d, theta_dd)},
     )
