@@ -4,37 +4,118 @@ SB3 has its own ``VecEnv`` API (4-tuple ``step``, the episode reset in the same 
 observation in ``infos[i]["terminal_observation"]``) and no adapter for
 ``gymnasium.vector.VectorEnv``. :class:`NativeVecEnv` provides it for
 :class:`~ctc_gym.envs.vector.CartPoleNatCoordVectorEnv`, so that SB3 trains on N environments
-stepped in one compiled call; it gives the same transitions as SB3's ``DummyVecEnv`` over N single
-environments seeded alike (tested).
+stepped in one compiled call; it gives the same transitions as SB3's ``DummyVecEnv`` over N
+single environments seeded alike, each wrapped in SB3's ``Monitor`` (tested).
 """
 
 from __future__ import annotations
 
+import dataclasses
+import time
+from collections.abc import Sequence
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
+from gymnasium.wrappers import OrderEnforcing, TimeLimit
+from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from .envs.vector import CartPoleNatCoordVectorEnv
 
+#: Registered id of the single environment, by (system, residual).
+_ENV_IDS = {
+    ("cartpole", False): "CartPoleNatCoord-v0",
+    ("cartpole", True): "CartPoleNatCoordResidual-v0",
+    ("crane_hoist", False): "CraneHoistNatCoord-v0",
+    ("crane_hoist", True): "CraneHoistNatCoordResidual-v0",
+}
+
+#: Wrappers of a ``gymnasium.make`` + ``Monitor`` env whose behaviour the adapter has built in: the
+#: time limit, the reset-before-step order and Monitor's episode statistics.
+_BUILT_IN_WRAPPERS: tuple[type, ...] = (Monitor, TimeLimit, OrderEnforcing)
+
+
+def _split_info(info: dict[str, Any], num: int) -> list[dict[str, Any]]:
+    """A vector env's info (arrays over the sub-envs, ``_key`` masks) as one dict per sub-env."""
+    out: list[dict[str, Any]] = [{} for _ in range(num)]
+    for key, val in info.items():
+        if key.startswith("_"):
+            continue
+        mask = info.get(f"_{key}")
+        for i in range(num):
+            if mask is None or mask[i]:
+                out[i][key] = val[i]
+    return out
+
 
 class NativeVecEnv(VecEnv):
-    """SB3 ``VecEnv`` over a :class:`CartPoleNatCoordVectorEnv` (``num_envs``, ``residual`` and
-    the environment kwargs as there). ``seed(s)`` then ``reset()`` seeds sub-env i with s + i,
-    as SB3's ``DummyVecEnv`` does."""
+    """SB3 ``VecEnv`` over a :class:`CartPoleNatCoordVectorEnv` (``num_envs``, ``residual``,
+    ``render_mode`` and the environment kwargs as there).
 
-    def __init__(self, num_envs: int, residual: bool = True, **kwargs: Any) -> None:
-        self.venv = CartPoleNatCoordVectorEnv(num_envs=num_envs, residual=residual, **kwargs)
+    It behaves as SB3's ``DummyVecEnv`` over ``Monitor(gymnasium.make(id, **kwargs))`` of the
+    matching single env:
+
+    - ``seed(s)`` then ``reset()`` seeds sub-env i with s + i; ``set_options(opts)`` (one dict for
+      all, or a list of one dict per sub-env, e.g. ``{"trajectory": {...}}``) applies to the next
+      ``reset()`` only; ``reset_infos`` holds each sub-env's reset info.
+    - Episode statistics are built in: at the end of an episode ``infos[i]["episode"]`` is
+      ``{"r": return, "l": length [steps], "t": seconds since construction}``, as ``Monitor``
+      writes it, so ``evaluate_policy`` and SB3's ``ep_rew_mean`` log work on the bare adapter;
+      ``env_is_wrapped(Monitor)`` (and ``TimeLimit``, ``OrderEnforcing``) is therefore True.
+      Wrap it in ``VecMonitor`` only for what ``Monitor`` adds beyond that: a ``monitor.csv``
+      log (``filename=``) or extra ``info_keywords``; VecMonitor's entry replaces the built-in one
+      with the same return and length.
+    - ``get_attr("spec")`` is the single env's ``EnvSpec`` with these kwargs (``gymnasium.make``
+      of it builds one sub-env); other attributes are read from the vector env.
+    - With ``render_mode="rgb_array"``, ``get_images()`` gives one (400, 600, 3) uint8 frame per
+      sub-env and ``render()`` their tiling, so ``VecVideoRecorder`` records it.
+    """
+
+    def __init__(
+        self, num_envs: int, residual: bool = True, render_mode: str | None = None, **kwargs: Any
+    ) -> None:
+        self.venv = CartPoleNatCoordVectorEnv(
+            num_envs=num_envs, residual=residual, render_mode=render_mode, **kwargs
+        )
         super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
+        self.metadata = dict(self.venv.metadata, render_modes=self.metadata["render_modes"])
+        if render_mode is not None:  # gymnasium.make passes it with the kwargs
+            kwargs = dict(kwargs, render_mode=render_mode)
+        self._spec = self._make_spec(residual, kwargs)
         self._seed: int | None = None
         self._actions: np.ndarray | None = None
-        self.render_mode = None
+        self._t_start = time.time()
+        self._ep_return = np.zeros(self.num_envs)
+        self._ep_length = np.zeros(self.num_envs, dtype=np.int64)
+
+    @staticmethod
+    def _make_spec(residual: bool, kwargs: dict[str, Any]) -> gym.envs.registration.EnvSpec | None:
+        """The registered spec of the matching single env, with ``kwargs`` as ``gymnasium.make``
+        would merge them (``max_episode_steps`` goes to the spec's own field)."""
+        env_id = _ENV_IDS.get((kwargs.get("system", "cartpole"), bool(residual)))
+        if env_id is None or env_id not in gym.registry:
+            return None
+        spec = gym.spec(env_id)
+        kw = dict(kwargs)
+        steps = kw.pop("max_episode_steps", None)
+        return dataclasses.replace(
+            spec,
+            kwargs={**spec.kwargs, **kw},
+            max_episode_steps=spec.max_episode_steps if steps is None else int(steps),
+        )
 
     # ------------------------------------------------------------------ VecEnv API
     def reset(self) -> np.ndarray:
-        obs, _ = self.venv.reset(seed=self._seed)
+        options = None
+        if any(self._options):
+            options = [opt or None for opt in self._options]
+        obs, info = self.venv.reset(seed=self._seed, options=options)
         self._seed = None
-        self.reset_infos = [{} for _ in range(self.num_envs)]
+        self._reset_options()
+        self.reset_infos = self._with_trajectory(_split_info(info, self.num_envs), range(self.num_envs))
+        self._ep_return[:] = 0.0
+        self._ep_length[:] = 0
         return obs
 
     def step_async(self, actions: np.ndarray) -> None:
@@ -43,30 +124,52 @@ class NativeVecEnv(VecEnv):
     def step_wait(self):
         obs, rewards, term, trunc, info = self.venv.step(self._actions)
         dones = term | trunc
-        infos: list[dict[str, Any]] = [{} for _ in range(self.num_envs)]
-        for key, val in info.items():
-            if key.startswith("_"):
-                continue
-            mask = info.get(f"_{key}")
-            for i in range(self.num_envs):
-                if mask is None or mask[i]:
-                    infos[i][key] = val[i]
+        infos = _split_info(info, self.num_envs)
+        self._ep_return += rewards
+        self._ep_length += 1
         if dones.any():
+            elapsed = round(time.time() - self._t_start, 6)
             for i in np.flatnonzero(dones):
                 infos[i]["terminal_observation"] = obs[i].copy()
                 infos[i]["TimeLimit.truncated"] = bool(trunc[i] and not term[i])
+                infos[i]["episode"] = {
+                    "r": round(float(self._ep_return[i]), 6),
+                    "l": int(self._ep_length[i]),
+                    "t": elapsed,
+                }
+            self._ep_return[dones] = 0.0
+            self._ep_length[dones] = 0
             obs = self.venv.reset_done(dones)
+            done = np.flatnonzero(dones)
+            fresh = self._with_trajectory(_split_info(self.venv._infos(None), self.num_envs), done)
+            for i in done:
+                self.reset_infos[i] = fresh[i]
         return obs, rewards.astype(np.float32), dones, infos
 
-    def seed(self, seed: int | None = None):
+    def _with_trajectory(self, infos: list[dict[str, Any]], indices) -> list[dict[str, Any]]:
+        """Add to the reset infos of sub-envs ``indices`` their episode's trajectory (as the
+        single env's reset info has it)."""
+        for i in indices:
+            infos[i]["trajectory"] = self.venv._sim.entries[i]["trajectory"].to_dict()
+        return infos
+
+    def seed(self, seed: int | None = None) -> list[int | None]:
         self._seed = seed
         return [None if seed is None else seed + i for i in range(self.num_envs)]
 
     def close(self) -> None:
         self.venv.close()
 
+    def get_images(self) -> Sequence[np.ndarray | None]:
+        """One (H, W, 3) uint8 frame per sub-env (``render_mode="rgb_array"``), else Nones."""
+        frames = self.venv.render()
+        if frames is None:
+            return [None for _ in range(self.num_envs)]
+        return list(frames)
+
     def get_attr(self, attr_name: str, indices=None) -> list[Any]:
-        return [getattr(self.venv, attr_name) for _ in self._get_indices(indices)]
+        value = self._spec if attr_name == "spec" else getattr(self.venv, attr_name)
+        return [value for _ in self._get_indices(indices)]
 
     def set_attr(self, attr_name: str, value: Any, indices=None) -> None:
         setattr(self.venv, attr_name, value)
@@ -76,8 +179,11 @@ class NativeVecEnv(VecEnv):
             getattr(self.venv, method_name)(*method_args, **method_kwargs) for _ in self._get_indices(indices)
         ]
 
-    def env_is_wrapped(self, wrapper_class, indices=None) -> list[bool]:
-        return [False for _ in self._get_indices(indices)]
+    def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices=None) -> list[bool]:
+        """True where ``wrapper_class`` is (a base of) a wrapper whose behaviour is built in:
+        ``Monitor``, ``TimeLimit``, ``OrderEnforcing`` (see the class docstring)."""
+        wrapped = any(issubclass(cls, wrapper_class) for cls in _BUILT_IN_WRAPPERS)
+        return [wrapped for _ in self._get_indices(indices)]
 
     def _get_indices(self, indices) -> list[int]:
         if indices is None:

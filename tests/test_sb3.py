@@ -1,6 +1,13 @@
+import warnings
+
 import gymnasium as gym
 import numpy as np
-from stable_baselines3.common.vec_env import DummyVecEnv
+import pytest
+from gymnasium.error import DependencyNotInstalled
+from gymnasium.wrappers import RecordEpisodeStatistics, TimeLimit
+from stable_baselines3.common.evaluation import evaluate_policy
+from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.vec_env import DummyVecEnv, VecVideoRecorder
 
 import ctc_gym  # noqa: F401
 from ctc_gym.sb3 import NativeVecEnv
@@ -33,3 +40,139 @@ def test_native_adapter_matches_dummy_vec_env():
             assert ia[i]["TimeLimit.truncated"] == ib[i]["TimeLimit.truncated"]
         assert ia[0]["x2_error"] == ib[0]["x2_error"]
     assert dones >= 9
+
+
+ENV_ID = "ctc_gym:CartPoleNatCoordResidual-v0"
+
+
+def _dummy(num: int, monitor: bool = True, **kw) -> DummyVecEnv:
+    def make():
+        env = gym.make(ENV_ID, **KW, **kw)
+        return Monitor(env) if monitor else env
+
+    return DummyVecEnv([make for _ in range(num)])
+
+
+def _assert_same_info(a: dict, b: dict) -> None:
+    assert set(a) == set(b)
+    for key in a:
+        if isinstance(a[key], dict):
+            assert a[key] == b[key], key
+        else:
+            np.testing.assert_allclose(a[key], b[key], rtol=0, atol=1e-12, err_msg=key)
+
+
+def test_render_mode_is_kept_and_frames_match_dummy_vec_env(monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    native = NativeVecEnv(2, residual=True, render_mode="rgb_array", **KW)
+    dummy = _dummy(2, render_mode="rgb_array")
+    assert native.render_mode == dummy.render_mode == "rgb_array"
+    assert native.metadata["render_fps"] == dummy.get_attr("metadata")[0]["render_fps"]
+    native.seed(1)
+    dummy.seed(1)
+    native.reset()
+    dummy.reset()
+    for _ in range(3):
+        native.step(np.full((2, 1), 0.5))
+        dummy.step(np.full((2, 1), 0.5))
+    images = native.get_images()
+    assert len(images) == 2 and all(im.shape == (400, 600, 3) and im.dtype == np.uint8 for im in images)
+    assert np.array_equal(native.render(), dummy.render())  # the two frames tiled alike
+    native.close()
+    dummy.close()
+
+
+def test_vec_video_recorder_records_the_native_env(tmp_path, monkeypatch):
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    native = NativeVecEnv(2, residual=True, render_mode="rgb_array", **KW)
+    try:
+        import moviepy  # noqa: F401
+    except ImportError:
+        # The recorder checks the render mode first, then needs moviepy to write videos.
+        with pytest.raises(DependencyNotInstalled):
+            VecVideoRecorder(native, str(tmp_path), record_video_trigger=lambda step: step == 0)
+        native.reset()
+        frame = native.render()
+        assert frame.shape == (800, 600, 3) and frame.dtype == np.uint8  # 2 frames of 400 x 600
+        assert frame.std() > 0
+        return
+    rec = VecVideoRecorder(native, str(tmp_path), record_video_trigger=lambda step: step == 0, video_length=4)
+    rec.reset()
+    for _ in range(6):
+        rec.step(np.zeros((2, 1)))
+    rec.close()
+    videos = list(tmp_path.glob("*.mp4"))
+    assert len(videos) == 1 and videos[0].stat().st_size > 0
+
+
+def test_set_options_applies_to_the_next_reset_only():
+    move = {"distance": 0.25, "steepness": 1.2, "center": 0.5}
+    native = NativeVecEnv(2, residual=True, **KW)
+    dummy = _dummy(2)
+    for venv in (native, dummy):
+        venv.seed(7)
+        venv.set_options([{"trajectory": {"moves": [move]}}, {}])  # sub-env 1 keeps its sampled path
+    assert np.array_equal(native.reset(), dummy.reset())
+    for a, b in zip(native.reset_infos, dummy.reset_infos):
+        _assert_same_info(a, b)
+    assert native.reset_infos[0]["trajectory"]["moves"][0]["distance"] == 0.25
+    assert native.reset_infos[1]["trajectory"]["moves"][0]["distance"] != 0.25
+    for venv in (native, dummy):
+        venv.seed(7)
+        venv.set_options({"trajectory": {"moves": [move]}})  # one dict: every sub-env
+    assert np.array_equal(native.reset(), dummy.reset())
+    assert all(info["trajectory"]["moves"][0]["distance"] == 0.25 for info in native.reset_infos)
+    native.seed(7)
+    dummy.seed(7)
+    assert np.array_equal(native.reset(), dummy.reset())  # options were used once
+    assert all(info["trajectory"]["moves"][0]["distance"] != 0.25 for info in native.reset_infos)
+
+
+def test_spec_matches_the_single_env_of_dummy_vec_env():
+    native = NativeVecEnv(2, residual=True, **KW)
+    spec, ref = native.get_attr("spec")[0], _dummy(1, monitor=False).get_attr("spec")[0]
+    assert spec is not None
+    assert (spec.id, spec.kwargs, spec.max_episode_steps) == (ref.id, ref.kwargs, ref.max_episode_steps)
+    assert native.get_attr("spec", indices=[1]) == [spec]
+    env = gym.make(spec)  # the spec rebuilds one sub-env
+    env.reset(seed=3)
+    native.seed(3)
+    assert np.array_equal(env.reset(seed=3)[0], native.reset()[0])
+    crane = NativeVecEnv(1, residual=False, system="crane_hoist")
+    assert crane.get_attr("spec")[0].id == "CraneHoistNatCoord-v0"
+
+
+def test_episode_statistics_match_monitor_and_evaluate_policy_does_not_warn():
+    native = NativeVecEnv(3, residual=True, **KW)
+    dummy = _dummy(3)
+    for cls in (Monitor, TimeLimit, gym.Wrapper, RecordEpisodeStatistics):
+        assert native.env_is_wrapped(cls) == dummy.env_is_wrapped(cls), cls
+    native.seed(2)
+    dummy.seed(2)
+    native.reset()
+    dummy.reset()
+    rng = np.random.default_rng(1)
+    episodes = 0
+    for _ in range(250):
+        act = rng.uniform(-1, 1, (3, 1))
+        _, _, da, ia = native.step(act)
+        _, _, db, ib = dummy.step(act)
+        for i in np.flatnonzero(db):
+            episodes += 1
+            ea, eb = ia[i]["episode"], ib[i]["episode"]
+            assert (ea["r"], ea["l"]) == (eb["r"], eb["l"])
+            _assert_same_info(native.reset_infos[i], dummy.reset_infos[i])
+        assert all("episode" not in ia[i] for i in np.flatnonzero(~da))
+    assert episodes >= 6
+
+    class Zero:
+        def predict(self, obs, state=None, episode_start=None, deterministic=True):
+            return np.zeros((len(obs), 1)), None
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        native.seed(4)
+        dummy.seed(4)
+        ra = evaluate_policy(Zero(), native, n_eval_episodes=6, return_episode_rewards=True)
+        rb = evaluate_policy(Zero(), dummy, n_eval_episodes=6, return_episode_rewards=True)
+    assert ra == rb

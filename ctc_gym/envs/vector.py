@@ -184,7 +184,15 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         self.__dict__.update(state)
         self._all_true.setflags(write=False)  # pickling does not keep the flag of the shared mask
 
-    def reset(self, *, seed: int | list[int] | None = None, options: dict[str, Any] | None = None):
+    def reset(
+        self,
+        *,
+        seed: int | list[int] | None = None,
+        options: dict[str, Any] | list[dict[str, Any] | None] | None = None,
+    ):
+        """Reset every sub-env. ``seed``: one int (sub-env i gets seed + i) or a list of
+        ``num_envs`` seeds. ``options``: ``{"trajectory": ...}`` for every sub-env, or a list of
+        ``num_envs`` such dicts (or None: a sampled trajectory), one per sub-env."""
         if seed is not None:
             seeds = (
                 list(seed) if isinstance(seed, (list, tuple)) else [seed + i for i in range(self.num_envs)]
@@ -194,9 +202,14 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
             self._rngs = [seeding.np_random(s)[0] for s in seeds]
         elif self._rngs is None:
             self._rngs = [seeding.np_random(None)[0] for _ in range(self.num_envs)]
-        traj = reset_trajectory(options, self.options)
+        if isinstance(options, (list, tuple)):  # one options dict (or None) per sub-env
+            if len(options) != self.num_envs:
+                raise ValueError(f"options list must have {self.num_envs} entries; got {len(options)}")
+            trajs = [reset_trajectory(opt, self.options) for opt in options]
+        else:
+            trajs = [reset_trajectory(options, self.options)] * self.num_envs
         for i in range(self.num_envs):
-            self._sim.reset_env(i, self._rngs[i], traj)
+            self._sim.reset_env(i, self._rngs[i], trajs[i])
         self._autoreset[:] = False
         self._clipped = np.zeros(self.num_envs, dtype=bool)
         return self._sim.obs.copy(), self._infos(None)
