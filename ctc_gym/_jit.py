@@ -10,18 +10,34 @@ dispatcher carries a per-process id, so closures over model functions recompile 
 qualified name, ``<name>__<tag>``, where the tag hashes the model's name, its kernels' source
 files and this package's numerics; the cache therefore stays valid across processes and is
 invalidated when any of that source changes.
+
+Threading layer: the batch kernels run on numba's threads. Importing this module selects numba's
+``forksafe`` layer (TBB where installed, else numba's own ``workqueue`` on Linux), unless
+``NUMBA_THREADING_LAYER`` is set: under the GNU OpenMP layer numba would otherwise pick on Linux, a
+``fork``ed child of a process that ran a threaded step is killed at its first threaded step
+("fork() called from a process already using GNU OpenMP"), which breaks ``SubprocVecEnv`` and
+``AsyncVectorEnv`` with the ``fork`` start method. The choice takes effect if no numba parallel code
+ran in the process before. ``workqueue`` runs one parallel kernel at a time: step one vector env
+per thread of a process, not several concurrently.
 """
 
 from __future__ import annotations
 
 import hashlib
 import inspect
+import os
 import types
 from collections.abc import Callable, Iterable
 from typing import Any
 
+import numba
 from numba import njit
 from numba.core.dispatcher import Dispatcher
+
+# Set in the environment too: numba re-reads its NUMBA_* variables when they change, and
+# subprocesses inherit the choice.
+os.environ.setdefault("NUMBA_THREADING_LAYER", "forksafe")
+numba.config.THREADING_LAYER = os.environ["NUMBA_THREADING_LAYER"]
 
 _FILES_HASHED: dict[str, str] = {}
 _SPECIALIZED: set[int] = set()
