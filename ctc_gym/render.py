@@ -7,6 +7,8 @@ pygame is imported lazily (``pip install "ctc-gym[render]"``); without it render
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 from gymnasium.error import DependencyNotInstalled
 
@@ -38,6 +40,13 @@ class Renderer:
         self.surface = pygame.Surface((WIDTH, HEIGHT))
         self.clock = pygame.time.Clock()
         self.font = pygame.font.Font(None, 20)
+
+    def __getstate__(self) -> dict[str, Any]:
+        # pygame's module, surfaces, font and clock do not pickle: a copy draws on new ones.
+        return {"mode": self.mode, "fps": self.fps}
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__init__(state["mode"], state["fps"])
 
     def draw(self, points: dict, force: float, t: float):
         """One frame. ``points`` from the model's ``render_points``: cart, payload and desired

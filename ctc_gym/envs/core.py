@@ -395,10 +395,19 @@ class SimBatch:
         state = dict(self.__dict__)
         for key in ("pk", "ck", "ek"):  # compiled kernels: rebuilt (from numba's cache) on load
             state.pop(key)
+        # Pickling drops the read-only flag, and numba types a read-only array apart: restored on
+        # load, so that a copy calls the kernels already compiled for the original.
+        state["_readonly"] = [
+            k for k, v in state.items() if isinstance(v, np.ndarray) and not v.flags.writeable
+        ]
         return state
 
     def __setstate__(self, state: dict[str, Any]) -> None:
+        state = dict(state)
+        readonly = state.pop("_readonly", ())
         self.__dict__.update(state)
+        for key in readonly:
+            getattr(self, key).setflags(write=False)
         # ids change across pickling: re-key the table slots by the unpickled entries
         self.slot_of = {id(e): (s, e) for s, e in self.slot_of.values()}
         self._compile()
