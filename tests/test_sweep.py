@@ -15,8 +15,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from rliable import library as rly
-from rliable import metrics as rly_metrics
 
 from baselines.aggregate import at_most_profile, iqm_with_ci, profiles, summarize_trials
 from baselines.common import ROOT, UsageError
@@ -97,6 +95,8 @@ def test_sweep_cli_bad_config_exits_with_one_line(tmp_path):
 
 @pytest.mark.filterwarnings("ignore::FutureWarning")
 def test_iqm_known_answer_and_equal_to_rliable():
+    rly = pytest.importorskip("rliable.library")
+    rly_metrics = pytest.importorskip("rliable.metrics")
     scores = np.arange(1.0, 9.0)[:, None]  # 8 runs, 1 task: IQM = mean(3, 4, 5, 6) = 4.5
     iqm, lo, hi = iqm_with_ci({"a": scores}, reps=5000, seed=3)["a"]
     assert iqm == pytest.approx(4.5, abs=1e-12)
@@ -114,6 +114,7 @@ def test_iqm_known_answer_and_equal_to_rliable():
 
 
 def test_bootstrap_follows_its_seed_not_the_global_state():
+    pytest.importorskip("rliable")
     # rliable draws from numpy's global generator; our seed must decide the interval anyway
     x = np.random.default_rng(1).normal(size=(7, 2))
     a = iqm_with_ci({"x": x}, reps=3000, seed=4)["x"]
@@ -127,6 +128,7 @@ def test_bootstrap_follows_its_seed_not_the_global_state():
 
 
 def test_bootstrap_is_stratified_by_task():
+    rly_metrics = pytest.importorskip("rliable.metrics")
     # Task 0 scores ~1, task 1 scores ~100: resampling runs *within* tasks keeps every replicate
     # half from each task, so the IQM's interval stays strictly between the two levels.
     rng = np.random.default_rng(0)
@@ -137,6 +139,7 @@ def test_bootstrap_is_stratified_by_task():
 
 
 def test_at_most_profile_and_bands():
+    pytest.importorskip("rliable")
     taus = np.array([0.5, 2.0, 2.5, 10.0])
     np.testing.assert_allclose(
         at_most_profile(np.array([[1.0], [2.0], [3.0], [4.0]]), taus), [0, 0.5, 0.5, 1]
@@ -147,6 +150,7 @@ def test_at_most_profile_and_bands():
 
 
 def test_summary_selects_by_validation_and_normalises_by_the_controller():
+    pytest.importorskip("rliable")
     trials = [
         {"scenario": "s", "algo": "ppo", "seed": k, "metrics": {PRIMARY: v}, "best_validation_score": bv}
         for k, v, bv in [(0, 4.0, 3.0), (1, 1.0, 9.0), (2, 2.0, 1.0), (3, 3.0, 5.0)]
@@ -170,7 +174,10 @@ def _trials(out: Path) -> list[dict]:
     return json.loads((out / "trials.json").read_text())
 
 
+@pytest.mark.expensive
 def test_tiny_sweep_on_local_ray(tmp_path):
+    pytest.importorskip("ray")
+    pytest.importorskip("rliable")
     out = tmp_path / "sweep"
     p = _sweep("--config", str(TINY), "--out", str(out))
     assert p.returncode == 0, p.stderr[-3000:]
@@ -194,7 +201,10 @@ def test_tiny_sweep_on_local_ray(tmp_path):
     assert row["ctc"] == pytest.approx(0.335, abs=0.001)  # the paper's controller, same episode
 
 
+@pytest.mark.expensive
 def test_trial_that_fails_once_is_retried_from_its_checkpoint(tmp_path):
+    pytest.importorskip("ray")
+    pytest.importorskip("rliable")
     out = tmp_path / "sweep"
     p = _sweep("--config", str(_config(tmp_path, seeds=[0], inject_failure=True)), "--out", str(out))
     assert p.returncode == 0, p.stderr[-3000:]
@@ -206,7 +216,10 @@ def test_trial_that_fails_once_is_retried_from_its_checkpoint(tmp_path):
     assert "from scratch" in lines[0] and "from checkpoint at 256 steps" in lines[1]
 
 
+@pytest.mark.expensive
 def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
+    pytest.importorskip("ray")
+    pytest.importorskip("rliable")
     out = tmp_path / "sweep"
     cfg = _config(tmp_path, seeds=[0, 1, 2], max_concurrent_trials=1)
     proc = subprocess.Popen(
@@ -255,7 +268,10 @@ def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
     assert len(json.loads((out / "timing.json").read_text())) == 2
 
 
+@pytest.mark.expensive
 def test_sweep_joins_an_existing_cluster_and_ships_the_project(tmp_path):
+    pytest.importorskip("ray")
+    pytest.importorskip("rliable")
     # A Ray "cluster" of one node, started apart from the sweep; the sweep joins it by address
     # and its workers import the project from Ray's runtime environment, not from this checkout.
     env = {**os.environ, "RAY_AUTH_MODE": "disabled"}
