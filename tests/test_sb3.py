@@ -176,3 +176,13 @@ def test_episode_statistics_match_monitor_and_evaluate_policy_does_not_warn():
         ra = evaluate_policy(Zero(), native, n_eval_episodes=6, return_episode_rewards=True)
         rb = evaluate_policy(Zero(), dummy, n_eval_episodes=6, return_episode_rewards=True)
     assert ra == rb
+
+
+def test_options_of_the_wrong_length_or_kind_name_the_field():
+    native = NativeVecEnv(2, residual=True, **KW)
+    native.set_options([{"trajectory": {"moves": [{"distance": 0.2}]}}])
+    with pytest.raises(ValueError, match="options list must have 2 entries; got 1"):
+        native.reset()
+    native.set_options({"speed": 1.0})
+    with pytest.raises(ValueError, match="reset options must be"):
+        native.reset()
