@@ -16,6 +16,12 @@ import numpy as np
 import pytest
 import yaml
 
+try:  # optional ("ctc-gym[sweep]"): the tests that use rliable skip without it (importorskip below)
+    from rliable import library as rly
+    from rliable import metrics as rly_metrics
+except ImportError:
+    rly = rly_metrics = None
+
 from baselines.aggregate import at_most_profile, iqm_with_ci, profiles, summarize_trials
 from baselines.common import ROOT, UsageError
 from baselines.sweep import load_sweep
@@ -95,8 +101,7 @@ def test_sweep_cli_bad_config_exits_with_one_line(tmp_path):
 
 @pytest.mark.filterwarnings("ignore::FutureWarning")
 def test_iqm_known_answer_and_equal_to_rliable():
-    rly = pytest.importorskip("rliable.library")
-    rly_metrics = pytest.importorskip("rliable.metrics")
+    pytest.importorskip("rliable")
     scores = np.arange(1.0, 9.0)[:, None]  # 8 runs, 1 task: IQM = mean(3, 4, 5, 6) = 4.5
     iqm, lo, hi = iqm_with_ci({"a": scores}, reps=5000, seed=3)["a"]
     assert iqm == pytest.approx(4.5, abs=1e-12)
@@ -128,7 +133,7 @@ def test_bootstrap_follows_its_seed_not_the_global_state():
 
 
 def test_bootstrap_is_stratified_by_task():
-    rly_metrics = pytest.importorskip("rliable.metrics")
+    pytest.importorskip("rliable")
     # Task 0 scores ~1, task 1 scores ~100: resampling runs *within* tasks keeps every replicate
     # half from each task, so the IQM's interval stays strictly between the two levels.
     rng = np.random.default_rng(0)
