@@ -192,7 +192,11 @@ def test_sb3_collects_episode_returns_from_the_bare_adapter():
     from stable_baselines3 import PPO
 
     native = NativeVecEnv(2, residual=True, **KW)
-    model = PPO("MlpPolicy", native, n_steps=128, batch_size=64, n_epochs=1, seed=0, device="cpu")
-    model.learn(total_timesteps=256)
+    state = np.random.get_state()  # PPO(seed=...) seeds numpy's global generator: put it back
+    try:
+        model = PPO("MlpPolicy", native, n_steps=128, batch_size=64, n_epochs=1, seed=0, device="cpu")
+        model.learn(total_timesteps=256)
+    finally:
+        np.random.set_state(state)
     assert len(model.ep_info_buffer) == 2  # 128 steps of 2 envs: one 100-step episode each
     assert all(info["l"] == 100 for info in model.ep_info_buffer)
