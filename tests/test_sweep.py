@@ -106,12 +106,19 @@ def test_iqm_known_answer_and_equal_to_rliable():
     iqm, lo, hi = iqm_with_ci({"a": scores}, reps=5000, seed=3)["a"]
     assert iqm == pytest.approx(4.5, abs=1e-12)
     assert lo < iqm < hi
-    point, ci = rly.get_interval_estimates(
-        {"a": scores},
-        lambda x: np.array([rly_metrics.aggregate_iqm(x)]),
-        reps=5000,
-        random_state=np.random.RandomState(3),
-    )
+    # rliable draws its bootstrap from numpy's global generator whatever random_state says:
+    # seed that too (as iqm_with_ci does), and leave it as it was.
+    saved = np.random.get_state()
+    np.random.seed(3)
+    try:
+        point, ci = rly.get_interval_estimates(
+            {"a": scores},
+            lambda x: np.array([rly_metrics.aggregate_iqm(x)]),
+            reps=5000,
+            random_state=np.random.RandomState(3),
+        )
+    finally:
+        np.random.set_state(saved)
     assert (iqm, lo, hi) == pytest.approx((point["a"][0], ci["a"][0, 0], ci["a"][1, 0]), abs=1e-12)
     # identical runs: nothing to resample, the interval collapses onto the point
     iqm, lo, hi = iqm_with_ci({"b": np.full((5, 2), 2.5)}, reps=500)["b"]
