@@ -46,7 +46,6 @@ class MPCPolicy:
         q_rate: float = 1.0,
         r: float = 1e-2,
     ) -> None:
-        import osqp
         import scipy.sparse as sp
 
         base = getattr(env, "unwrapped", env)
@@ -79,11 +78,21 @@ class MPCPolicy:
         P = 2.0 * (G.T @ Qbar @ G + r * E.T @ E)
         self._lin = 2.0 * G.T @ Qbar @ Phi  # q = _lin @ δs0
         self._E = E
-        self._solver = osqp.OSQP()
-        self._solver.setup(
-            sp.csc_matrix(np.triu(P)),
+        self._qp = (sp.csc_matrix(np.triu(P)), sp.csc_matrix(E), H, nb)
+        self._solver = None
+        self._fmax = float(opts.force_limit[0])
+        self._table: np.ndarray | None = None
+        self.solve_times: list[float] = []
+
+    def _new_solver(self):
+        import osqp
+
+        P, E, H, nb = self._qp
+        solver = osqp.OSQP()
+        solver.setup(
+            P,
             np.zeros(nb),
-            sp.csc_matrix(E),
+            E,
             np.full(H, -np.inf),
             np.full(H, np.inf),
             verbose=False,
@@ -93,9 +102,7 @@ class MPCPolicy:
             max_iter=4000,
             polishing=False,
         )
-        self._fmax = float(opts.force_limit[0])
-        self._table: np.ndarray | None = None
-        self.solve_times: list[float] = []
+        return solver
 
     def reset(self, trajectory: dict | Any) -> None:
         """Precompute sᵃⁿ(t_k), F1ᵃⁿ(t_k) of the episode's path, padded by the horizon."""
@@ -107,6 +114,7 @@ class MPCPolicy:
         t = traj.time_grid(self.options.h)
         ref = self.options.nominal.analytical_reference(traj, t)
         psi = ref.derived["psi"]
+        self._solver = self._new_solver()  # a fresh solver per episode: episodes are independent
         tab = np.column_stack(
             [ref.coordinate("x1"), psi.value, ref.qdot[:, 0], psi.rate, np.ravel(ref.force)]
         )
