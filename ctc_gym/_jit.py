@@ -12,13 +12,14 @@ files and this package's numerics; the cache therefore stays valid across proces
 invalidated when any of that source changes.
 
 Threading layer: the batch kernels run on numba's threads. Importing this module selects numba's
-``forksafe`` layer (TBB where installed, else numba's own ``workqueue`` on Linux), unless
-``NUMBA_THREADING_LAYER`` is set: under the GNU OpenMP layer numba would otherwise pick on Linux, a
-``fork``ed child of a process that ran a threaded step is killed at its first threaded step
-("fork() called from a process already using GNU OpenMP"), which breaks ``SubprocVecEnv`` and
-``AsyncVectorEnv`` with the ``fork`` start method. The choice takes effect if no numba parallel code
-ran in the process before. ``workqueue`` runs one parallel kernel at a time: step one vector env
-per thread of a process, not several concurrently.
+``forksafe`` layer, unless ``NUMBA_THREADING_LAYER`` is set: under the GNU OpenMP layer numba would
+otherwise pick on Linux, a ``fork``ed child of a process that ran a threaded step is killed at its
+first threaded step ("fork() called from a process already using GNU OpenMP"), which breaks
+``SubprocVecEnv`` and ``AsyncVectorEnv`` with the ``fork`` start method. ``forksafe`` is TBB where
+the ``tbb`` package is installed (a dependency of ctc-gym on x86-64: as fast as OpenMP, measured
+with the residual vector env at N = 1024 on two cores), else numba's own ``workqueue``, which is
+fork-safe but on two cores slower than one thread, and runs one parallel kernel at a time. The
+choice takes effect if no numba parallel code ran in the process before.
 """
 
 from __future__ import annotations
