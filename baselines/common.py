@@ -19,8 +19,8 @@ from ctc_gym.scoring import EpisodeRecorder
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_DIR = Path(ctc_gym.__file__).resolve().parent / "configs" / "scenarios"  # bundled with ctc_gym
 MODEL_DIR = ROOT / "baselines" / "models"
-PLAIN_ID = "ctc_gym:CartPoleNatCoord-v0"
-RESIDUAL_ID = "ctc_gym:CartPoleNatCoordResidual-v0"
+PLAIN_ID = "ctc_gym:CartPoleNatCoord-v1"
+RESIDUAL_ID = "ctc_gym:CartPoleNatCoordResidual-v1"
 #: Evaluation seeds start here; training and model selection use seeds below it.
 HELD_OUT_SEED = 100_000
 

@@ -16,7 +16,7 @@ from .linear import linear_model
 class LQRTrackingPolicy:
     """A classical alternative: discrete LQR on the cart-pole linearised about the hanging
     equilibrium, tracking the exact inverse-dynamics trajectory of the *nominal* model (the
-    feed-forward), on ``CartPoleNatCoord-v0``.
+    feed-forward), on ``CartPoleNatCoord-v1``.
 
     In minimal coordinates s = [x1, ψ, ẋ1, ψ̇] the linearised eqs. (26)-(27) are
     m1 ẍ1 = F + m2 g ψ and L ψ̈ = −ẍ1 − g ψ. With the zero-order hold at h they give (A_d, B_d);
@@ -36,7 +36,7 @@ class LQRTrackingPolicy:
         base = getattr(env, "unwrapped", env)
         opts = base.options
         if opts.residual or opts.nominal.name != "cartpole":
-            raise ValueError("LQRTrackingPolicy acts on CartPoleNatCoord-v0 (the plain cart-pole)")
+            raise ValueError("LQRTrackingPolicy acts on CartPoleNatCoord-v1 (the plain cart-pole)")
         self.options = opts
         self.slices = base.obs_slices
         m = opts.nominal

@@ -16,7 +16,7 @@ from .linear import linear_model
 
 class MPCPolicy:
     """Linear model-predictive control of the cart-pole about the *nominal* model's analytical
-    reference, on ``CartPoleNatCoord-v0``.
+    reference, on ``CartPoleNatCoord-v1``.
 
     Model: the cart-pole linearised about the hanging rope in s = [x1, ψ, ẋ1, ψ̇] (the LQR
     baseline's model), zero-order hold at h, in deviations δs = s − sᵃⁿ(t), δF = F − F1ᵃⁿ(t) from
@@ -51,7 +51,7 @@ class MPCPolicy:
         base = getattr(env, "unwrapped", env)
         opts = base.options
         if opts.residual or opts.nominal.name != "cartpole":
-            raise ValueError("MPCPolicy acts on CartPoleNatCoord-v0 (the plain cart-pole)")
+            raise ValueError("MPCPolicy acts on CartPoleNatCoord-v1 (the plain cart-pole)")
         if not (isinstance(block, int) and block >= 1):
             raise ValueError(f"block must be an integer >= 1; got {block!r}")
         self.options = opts

@@ -4,7 +4,7 @@
                                        --seed S --out DIR [--resume] [--hp YAML] [--env-kwargs YAML]
 
 Hyper-parameters: configs/train/<algo>.yaml, an RL Baselines3 Zoo hyper-parameter file (the
-block of ``CartPoleNatCoordResidual-v0``, then ``ctc_gym``: this script's validation and checkpoint
+block of ``CartPoleNatCoordResidual-v1``, then ``ctc_gym``: this script's validation and checkpoint
 cadence, then ``ctc_gym.scenarios.<scenario>``, then ``--hp``; ``--env-kwargs`` last).
 ``--timesteps`` defaults to the file's ``n_timesteps``. Every value is checked before anything is
 written: a bad one is a one-line error naming it, exit code 2.
@@ -22,16 +22,16 @@ seed S uses 1000·S + i; validation episodes use 90000 + j; the held-out test se
 
 The same files train in RL Baselines3 Zoo (its own loop, its own evaluation by reward):
 
-    python -m rl_zoo3.train --algo ppo --env CartPoleNatCoordResidual-v0 --gym-packages ctc_gym \\
+    python -m rl_zoo3.train --algo ppo --env CartPoleNatCoordResidual-v1 --gym-packages ctc_gym \\
         --conf-file configs/train/ppo.yaml -f logs
-    python -m rl_zoo3.enjoy --algo ppo --env CartPoleNatCoordResidual-v0 --gym-packages ctc_gym \\
+    python -m rl_zoo3.enjoy --algo ppo --env CartPoleNatCoordResidual-v1 --gym-packages ctc_gym \\
         -f logs --no-render -n 1500
 
 ``rl_zoo3.record_video`` has no ``--gym-packages`` (and needs ``moviepy``); run it as a module
 after importing the package:
 
     python -c "import runpy, ctc_gym; runpy.run_module('rl_zoo3.record_video', run_name='__main__')" \\
-        --algo ppo --env CartPoleNatCoordResidual-v0 -f logs -n 1500 -o videos
+        --algo ppo --env CartPoleNatCoordResidual-v1 -f logs -n 1500 -o videos
 """
 
 from __future__ import annotations

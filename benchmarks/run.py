@@ -102,7 +102,7 @@ def vector_stepper(make: Callable[[int], object], num_envs: int) -> Callable[[],
 def bench_reset_randomized(repeats: int) -> float:
     import gymnasium as gym
 
-    env = gym.make("ctc_gym:CartPoleNatCoordResidual-v0", randomize_trajectory=True)
+    env = gym.make("ctc_gym:CartPoleNatCoordResidual-v1", randomize_trajectory=True)
     env.reset(seed=0)
     return _median_per_call(lambda: env.reset(), 10, repeats)
 
@@ -117,8 +117,8 @@ def env_table(quick: bool) -> list[str]:
     single = _interleaved(
         {
             "yard": (cartpole_v1_stepper(calls), calls),
-            "plain": (env_stepper("ctc_gym:CartPoleNatCoord-v0"), calls),
-            "resid": (env_stepper("ctc_gym:CartPoleNatCoordResidual-v0"), calls),
+            "plain": (env_stepper("ctc_gym:CartPoleNatCoord-v1"), calls),
+            "resid": (env_stepper("ctc_gym:CartPoleNatCoordResidual-v1"), calls),
         },
         rounds,
     )
@@ -157,9 +157,9 @@ def env_table(quick: bool) -> list[str]:
         "| what | median | ratio (range over rounds) | target | met |",
         "|---|---|---|---|---|",
         f"| CartPole-v1 via gymnasium.make, env.step (yardstick) | {us(med(single['yard']))} | 1.0 | — | |",
-        f"| CartPoleNatCoord-v0 via gymnasium.make, env.step | {us(med(single['plain']))} | "
+        f"| CartPoleNatCoord-v1 via gymnasium.make, env.step | {us(med(single['plain']))} | "
         f"{spread(r_plain, '.1f')}× | — | |",
-        f"| CartPoleNatCoordResidual-v0 via gymnasium.make, env.step | {us(med(single['resid']))} | "
+        f"| CartPoleNatCoordResidual-v1 via gymnasium.make, env.step | {us(med(single['resid']))} | "
         f"{spread(r_resid, '.1f')}× | ≤ 3× | {'yes' if med(r_resid) <= 3 else 'NO'} |",
         f"| CartPoleVectorEnv, N = {n} (yardstick) | {mps(med(vec['yard']))} env-steps | 1.0 | — | |",
         f"| CartPoleNatCoordVectorEnv (plain), N = {n} | {mps(med(vec['plain']))} env-steps | "

@@ -15,7 +15,7 @@ class ComputedTorquePolicy:
 
     Built from the environment it acts on (a single env, a wrapped one, or the native vector
     env): it reads the nominal model, the gains, h and ``force_scale`` there. On
-    ``CartPoleNatCoord-v0`` it returns the normalised force u / force_scale; on the residual env
+    ``CartPoleNatCoord-v1`` it returns the normalised force u / force_scale; on the residual env
     the controller already runs inside, so the reference policy is the zero residual.
 
     ``predict(observation, state=None, episode_start=None, deterministic=True)`` accepts one
@@ -48,6 +48,7 @@ class ComputedTorquePolicy:
         self._qdes, self._ydes, self._stats = np.zeros(n), np.zeros(n), np.zeros(NUM_STATS)
         self._p = np.ascontiguousarray(model.params)
         self._minv = np.ascontiguousarray(model.mass_inv)
+        self.action_dtype = opts.action_dtype  # the env's action space dtype
         self.obs_dim = int(
             base.single_observation_space.shape[0]
             if hasattr(base, "single_observation_space")
@@ -137,6 +138,7 @@ class ComputedTorquePolicy:
                 self._iws,
             )
             actions[b] = w[self.nu : self.nu + self.l] / opts.force_scale
+        actions = actions.astype(self.action_dtype, copy=False)
         if single:
             return actions[0], state
         return actions, state

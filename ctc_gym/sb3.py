@@ -23,12 +23,13 @@ from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from .envs.vector import CartPoleNatCoordVectorEnv
 
-#: Registered id of the single environment, by (system, residual).
+#: Registered id stem of the single environment, by (system, residual); the version follows the
+#: action dtype (-v0 float64, -v1 float32).
 _ENV_IDS = {
-    ("cartpole", False): "CartPoleNatCoord-v0",
-    ("cartpole", True): "CartPoleNatCoordResidual-v0",
-    ("crane_hoist", False): "CraneHoistNatCoord-v0",
-    ("crane_hoist", True): "CraneHoistNatCoordResidual-v0",
+    ("cartpole", False): "CartPoleNatCoord",
+    ("cartpole", True): "CartPoleNatCoordResidual",
+    ("crane_hoist", False): "CraneHoistNatCoord",
+    ("crane_hoist", True): "CraneHoistNatCoordResidual",
 }
 
 #: Wrappers of a ``gymnasium.make`` + ``Monitor`` env whose behaviour the adapter has built in: the
@@ -93,8 +94,10 @@ class NativeVecEnv(VecEnv):
     def _make_spec(residual: bool, kwargs: dict[str, Any]) -> gym.envs.registration.EnvSpec | None:
         """The registered spec of the matching single env, with ``kwargs`` as ``gymnasium.make``
         would merge them (``max_episode_steps`` goes to the spec's own field)."""
-        env_id = _ENV_IDS.get((kwargs.get("system", "cartpole"), bool(residual)))
-        if env_id is None or env_id not in gym.registry:
+        stem = _ENV_IDS.get((kwargs.get("system", "cartpole"), bool(residual)))
+        version = "v1" if kwargs.get("action_dtype", "float64") in ("float32", np.float32) else "v0"
+        env_id = f"{stem}-{version}"
+        if stem is None or env_id not in gym.registry:
             return None
         spec = gym.spec(env_id)
         kw = dict(kwargs)

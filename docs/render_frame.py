@@ -11,7 +11,7 @@ from PIL import Image  # noqa: E402
 
 from ctc_gym.policies import ComputedTorquePolicy  # noqa: E402
 
-env = gym.make("ctc_gym:CartPoleNatCoord-v0", force_limit=0.3554, render_mode="rgb_array")
+env = gym.make("ctc_gym:CartPoleNatCoord-v1", force_limit=0.3554, render_mode="rgb_array")
 policy = ComputedTorquePolicy(env)
 obs, _ = env.reset(seed=0)
 state, start = None, True

@@ -166,5 +166,5 @@ def test_lqr_baseline_tracks_and_refuses_other_envs():
     m = rollout(env, make_policy("lqr", env), seed=0).metrics()
     # exact nominal feed-forward + LQR: far below the computed-torque controller's 0.335 mm
     assert m["rms_x2_error_mm"] < 0.05 and np.isfinite(m["max_force_error_N"])
-    with pytest.raises(ValueError, match="CartPoleNatCoord-v0"):
-        LQRTrackingPolicy(gym.make("ctc_gym:CartPoleNatCoordResidual-v0"))
+    with pytest.raises(ValueError, match="CartPoleNatCoord-v1"):
+        LQRTrackingPolicy(gym.make("ctc_gym:CartPoleNatCoordResidual-v1"))

@@ -13,7 +13,7 @@ from ctc_gym.envs import CraneHoistNatCoordEnv, CraneHoistNatCoordResidualEnv
 from ctc_gym.envs.vector import CartPoleNatCoordVectorEnv
 from ctc_gym.policies import ComputedTorquePolicy
 
-IDS = ["ctc_gym:CraneHoistNatCoord-v0", "ctc_gym:CraneHoistNatCoordResidual-v0"]
+IDS = ["ctc_gym:CraneHoistNatCoord-v1", "ctc_gym:CraneHoistNatCoordResidual-v1"]
 SHORT = {
     "trajectory": {
         "duration": 2.0,

@@ -16,7 +16,7 @@ from ctc_gym.envs import CartPoleNatCoordEnv, CartPoleNatCoordResidualEnv
 from ctc_gym.envs.vector import CartPoleNatCoordVectorEnv
 from ctc_gym.policies import ComputedTorquePolicy
 
-IDS = ["ctc_gym:CartPoleNatCoord-v0", "ctc_gym:CartPoleNatCoordResidual-v0"]
+IDS = ["ctc_gym:CartPoleNatCoord-v1", "ctc_gym:CartPoleNatCoordResidual-v1"]
 SHORT = {"trajectory": {"duration": 2.0, "moves": [{"distance": 0.3, "steepness": 1.5, "center": 1.0}]}}
 HARD = dict(
     force_limit=0.3554,
@@ -28,7 +28,7 @@ HARD = dict(
 
 
 #: every registered id, the crane's included (tests/test_crane_env.py tests the rest of them)
-ALL_IDS = IDS + ["ctc_gym:CraneHoistNatCoord-v0", "ctc_gym:CraneHoistNatCoordResidual-v0"]
+ALL_IDS = IDS + ["ctc_gym:CraneHoistNatCoord-v1", "ctc_gym:CraneHoistNatCoordResidual-v1"]
 
 
 @pytest.mark.parametrize("env_id", ALL_IDS)
@@ -301,9 +301,9 @@ def test_pickle_and_subproc_vec_env():
 
 def test_make_vec_and_make_without_prior_import():
     code = (
-        "import gymnasium as gym, numpy as np; e = gym.make('ctc_gym:CartPoleNatCoord-v0'); "
+        "import gymnasium as gym, numpy as np; e = gym.make('ctc_gym:CartPoleNatCoord-v1'); "
         "e.reset(seed=0); print(e.step(np.zeros(1))[0].shape); "
-        "v = gym.make_vec('ctc_gym:CartPoleNatCoordResidual-v0', num_envs=3, "
+        "v = gym.make_vec('ctc_gym:CartPoleNatCoordResidual-v1', num_envs=3, "
         "vectorization_mode='vector_entry_point'); print(type(v).__name__, v.reset(seed=0)[0].shape)"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)

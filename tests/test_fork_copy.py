@@ -115,7 +115,7 @@ def test_copied_vector_env_steps_identically_without_compiling_again():
 
 
 def test_copied_single_env_steps_identically_without_compiling_again():
-    env = gym.make("ctc_gym:CartPoleNatCoordResidual-v0", **KW)
+    env = gym.make("ctc_gym:CartPoleNatCoordResidual-v1", **KW)
     env.reset(seed=2)
     sim = env.unwrapped._sim
     env.step(np.zeros(1))
@@ -135,7 +135,7 @@ def test_rendered_rgb_array_env_pickles_and_renders_alike(vector):
     if vector:
         env = CartPoleNatCoordVectorEnv(num_envs=2, residual=True, render_mode="rgb_array", **KW)
     else:
-        env = gym.make("ctc_gym:CartPoleNatCoordResidual-v0", render_mode="rgb_array", **KW)
+        env = gym.make("ctc_gym:CartPoleNatCoordResidual-v1", render_mode="rgb_array", **KW)
     env.reset(seed=1)
     frame = env.render()
     assert frame.std() > 0

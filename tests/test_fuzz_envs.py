@@ -17,10 +17,10 @@ from hypothesis import strategies as st
 import ctc_gym  # noqa: F401
 
 IDS = {
-    "ctc_gym:CartPoleNatCoord-v0": ("m1", "m2", "L"),
-    "ctc_gym:CartPoleNatCoordResidual-v0": ("m1", "m2", "L"),
-    "ctc_gym:CraneHoistNatCoord-v0": ("m1", "m2", "m_w"),
-    "ctc_gym:CraneHoistNatCoordResidual-v0": ("m1", "m2", "m_w"),
+    "ctc_gym:CartPoleNatCoord-v1": ("m1", "m2", "L"),
+    "ctc_gym:CartPoleNatCoordResidual-v1": ("m1", "m2", "L"),
+    "ctc_gym:CraneHoistNatCoord-v1": ("m1", "m2", "m_w"),
+    "ctc_gym:CraneHoistNatCoordResidual-v1": ("m1", "m2", "m_w"),
 }
 
 # Numbers from tame to absurd: each argument is drawn from values inside and outside its range.

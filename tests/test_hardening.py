@@ -10,10 +10,10 @@ import pytest
 import ctc_gym  # noqa: F401  (registers the ids)
 
 IDS = [
-    "ctc_gym:CartPoleNatCoord-v0",
-    "ctc_gym:CartPoleNatCoordResidual-v0",
-    "ctc_gym:CraneHoistNatCoord-v0",
-    "ctc_gym:CraneHoistNatCoordResidual-v0",
+    "ctc_gym:CartPoleNatCoord-v1",
+    "ctc_gym:CartPoleNatCoordResidual-v1",
+    "ctc_gym:CraneHoistNatCoord-v1",
+    "ctc_gym:CraneHoistNatCoordResidual-v1",
 ]
 
 
@@ -38,11 +38,11 @@ def _episode_length(env) -> tuple[int, dict]:
     ids=["duration-20s", "h-5ms"],
 )
 def test_episodes_end_at_the_duration_not_at_a_registered_step_count(kwargs, steps, t_end):
-    env = gym.make("ctc_gym:CartPoleNatCoordResidual-v0", **kwargs)
+    env = gym.make("ctc_gym:CartPoleNatCoordResidual-v1", **kwargs)
     n, info = _episode_length(env)
     assert n == steps and info["t"] == pytest.approx(t_end)
     vec = gym.make_vec(
-        "ctc_gym:CartPoleNatCoordResidual-v0", num_envs=2, vectorization_mode="vector_entry_point", **kwargs
+        "ctc_gym:CartPoleNatCoordResidual-v1", num_envs=2, vectorization_mode="vector_entry_point", **kwargs
     )
     vec.reset(seed=0)
     for k in range(steps):
@@ -51,8 +51,8 @@ def test_episodes_end_at_the_duration_not_at_a_registered_step_count(kwargs, ste
         assert truncated.all() == (k == steps - 1), k
 
 
-CARTPOLE = "ctc_gym:CartPoleNatCoordResidual-v0"
-CRANE = "ctc_gym:CraneHoistNatCoordResidual-v0"
+CARTPOLE = "ctc_gym:CartPoleNatCoordResidual-v1"
+CRANE = "ctc_gym:CraneHoistNatCoordResidual-v1"
 
 
 @pytest.mark.parametrize(
@@ -171,7 +171,7 @@ def test_terminal_observations_stay_in_the_observation_space():
     """A plant driven far off its path by the largest force: whatever ends the episode, every
     observation, the last included, lies in the observation space."""
     env = gym.make(
-        "ctc_gym:CartPoleNatCoord-v0",
+        "ctc_gym:CartPoleNatCoord-v1",
         force_scale=1e4,
         model={"m1": 1e-3, "m2": 1e-3},
         max_tracking_error=100.0,

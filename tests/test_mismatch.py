@@ -102,7 +102,7 @@ def independent_closed_loop(plant: dict) -> dict:
 
 
 def env_closed_loop(plant: dict, residual: bool) -> dict:
-    env_id = "ctc_gym:CartPoleNatCoordResidual-v0" if residual else "ctc_gym:CartPoleNatCoord-v0"
+    env_id = "ctc_gym:CartPoleNatCoordResidual-v1" if residual else "ctc_gym:CartPoleNatCoord-v1"
     env = gym.make(env_id, plant_params=plant)
     policy = ComputedTorquePolicy(env)
     obs, _ = env.reset(seed=0)
@@ -153,7 +153,7 @@ def test_mismatched_plant_matches_an_independent_closed_loop(plant_runs, residua
 def test_crane_payload_mass_mismatch_stays_sane():
     """The crane's rope length is a coordinate, so a heavier payload is its mismatch here: the
     winch carries the extra weight (F2 off by 0.3 kg × g), with no spike and ~1 cm error in x2."""
-    env = gym.make("ctc_gym:CraneHoistNatCoordResidual-v0", plant_params={"m2": 1.3})
+    env = gym.make("ctc_gym:CraneHoistNatCoordResidual-v1", plant_params={"m2": 1.3})
     env.reset(seed=0)
     forces, refs, errors = [], [], []
     while True:

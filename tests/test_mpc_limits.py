@@ -64,5 +64,5 @@ def test_mpc_tracks_the_unbounded_path_and_beats_the_controller_under_saturation
 
 
 def test_mpc_refuses_other_envs():
-    with pytest.raises(ValueError, match="CartPoleNatCoord-v0"):
-        MPCPolicy(gym.make("ctc_gym:CartPoleNatCoordResidual-v0"))
+    with pytest.raises(ValueError, match="CartPoleNatCoord-v1"):
+        MPCPolicy(gym.make("ctc_gym:CartPoleNatCoordResidual-v1"))

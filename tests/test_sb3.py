@@ -22,7 +22,7 @@ KW = {
 
 def test_native_adapter_matches_dummy_vec_env():
     native = NativeVecEnv(3, residual=True, **KW)
-    dummy = DummyVecEnv([lambda: gym.make("ctc_gym:CartPoleNatCoordResidual-v0", **KW) for _ in range(3)])
+    dummy = DummyVecEnv([lambda: gym.make("ctc_gym:CartPoleNatCoordResidual-v1", **KW) for _ in range(3)])
     native.seed(5)
     dummy.seed(5)
     assert np.array_equal(native.reset(), dummy.reset())
@@ -42,7 +42,7 @@ def test_native_adapter_matches_dummy_vec_env():
     assert dones >= 9
 
 
-ENV_ID = "ctc_gym:CartPoleNatCoordResidual-v0"
+ENV_ID = "ctc_gym:CartPoleNatCoordResidual-v1"
 
 
 def _dummy(num: int, monitor: bool = True, **kw) -> DummyVecEnv:
@@ -139,7 +139,7 @@ def test_spec_matches_the_single_env_of_dummy_vec_env():
     native.seed(3)
     assert np.array_equal(env.reset(seed=3)[0], native.reset()[0])
     crane = NativeVecEnv(1, residual=False, system="crane_hoist")
-    assert crane.get_attr("spec")[0].id == "CraneHoistNatCoord-v0"
+    assert crane.get_attr("spec")[0].id == "CraneHoistNatCoord-v1"
 
 
 def test_episode_statistics_match_monitor_and_evaluate_policy_does_not_warn():

@@ -84,7 +84,7 @@ def test_bad_config_file_names_the_file_and_key(tmp_path, monkeypatch):
     with pytest.raises(UsageError, match=r"ppo\.yaml: n_envs must be an integer in \[1, 1024\]; got 0"):
         tr._Trainer(args)
     (tmp_path / "ppo.yaml").write_text("default: {n_envs: 8}\n")  # the layout the zoo refuses
-    with pytest.raises(UsageError, match="CartPoleNatCoordResidual-v0"):
+    with pytest.raises(UsageError, match="CartPoleNatCoordResidual-v1"):
         tr._Trainer(args)
 
 

@@ -1,6 +1,6 @@
 # PPO hyper-parameters of the residual agents: an RL Baselines3 Zoo hyper-parameter file.
 #
-#   python -m rl_zoo3.train --algo ppo --env CartPoleNatCoordResidual-v0 --gym-packages ctc_gym \
+#   python -m rl_zoo3.train --algo ppo --env CartPoleNatCoordResidual-v1 --gym-packages ctc_gym \
 #       --conf-file configs/train/ppo.yaml
 #
 # The zoo reads only the block of the environment id. `python -m baselines.train_residual` reads the
@@ -9,7 +9,7 @@
 # scenario under `ctc_gym.scenarios` (mappings such as `env_kwargs` are merged key by key).
 # `env_kwargs` are environment arguments the agent is trained (and evaluated) with on top of the
 # scenario's own; the zoo takes a scenario's arguments with --env-kwargs.
-CartPoleNatCoordResidual-v0:
+CartPoleNatCoordResidual-v1:
   n_timesteps: 300000
   n_envs: 8
   policy: MlpPolicy

@@ -1,5 +1,5 @@
 # SAC hyper-parameters: an RL Baselines3 Zoo hyper-parameter file (see ppo.yaml for the layout).
-CartPoleNatCoordResidual-v0:
+CartPoleNatCoordResidual-v1:
   n_timesteps: 300000
   n_envs: 1
   policy: MlpPolicy

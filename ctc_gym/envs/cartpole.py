@@ -1,5 +1,5 @@
-"""Gymnasium environments around the paper's cart-pole: ``CartPoleNatCoord-v0`` and
-``CartPoleNatCoordResidual-v0``."""
+"""Gymnasium environments around the paper's cart-pole: ``CartPoleNatCoord-v1`` and
+``CartPoleNatCoordResidual-v1``."""
 
 from __future__ import annotations
 
@@ -66,7 +66,7 @@ class CartPoleNatCoordEnv(gym.Env):
     :class:`ctc_gym.policies.ComputedTorquePolicy` acts from observations alone. The preview
     covers half the pendulum's swing period (2π√(L/g) ≈ 2 s): enough for an agent to start a
     move early when the force limit demands it, also on randomised moves.
-    `CartPoleNatCoordResidual-v0` appends 7 entries (30 in all):
+    `CartPoleNatCoordResidual-v1` appends 7 entries (30 in all):
 
     | index | observation | unit |
     |---|---|---|
@@ -105,7 +105,7 @@ class CartPoleNatCoordEnv(gym.Env):
     ## Arguments
 
     ```python
-    gymnasium.make("ctc_gym:CartPoleNatCoord-v0", force_limit=0.3554)
+    gymnasium.make("ctc_gym:CartPoleNatCoord-v1", force_limit=0.3554)
     ```
 
     | argument | default | meaning |
@@ -127,6 +127,7 @@ class CartPoleNatCoordEnv(gym.Env):
     | `max_tracking_error` | 1.0 m | termination bound |
     | `max_constraint_residual` | 1e-3 m | termination bound |
     | `render_mode` | `None` | `"human"` or `"rgb_array"` |
+    | `action_dtype` | `"float32"` (-v1), `"float64"` (-v0) | dtype of the action space (Version History) |
 
     (*) one move drawn uniformly per reset from the ranges (defaults 0.5–1 m, 0.8–1.5 1/s, 4–8 s);
     ranges that include a move the analytical reference refuses raise at construction.
@@ -143,7 +144,7 @@ class CartPoleNatCoordEnv(gym.Env):
 
     ## Vectorized environment
 
-    `gymnasium.make_vec("ctc_gym:CartPoleNatCoord-v0", num_envs=N,
+    `gymnasium.make_vec("ctc_gym:CartPoleNatCoord-v1", num_envs=N,
     vectorization_mode="vector_entry_point")` gives :class:`CartPoleNatCoordVectorEnv`, which
     steps all N plants and controllers in one compiled, multi-threaded call; sub-env i seeded with
     s + i matches a single env seeded with s + i exactly.
@@ -154,6 +155,10 @@ class CartPoleNatCoordEnv(gym.Env):
       the nominal model's constraints (a fix: before, a plant with another rope length got
       kilonewton forces); episodes with a plant mismatch in the rope or sensor noise differ from
       0.1.0, nominal episodes are bit for bit the same.
+    - v1 (ctc-gym 0.2.0): the action space is float32 (Gymnasium's MuJoCo convention; SB3's
+      `check_env` asks for it); dynamics, observations (float64), rewards and info are those of
+      v0 (the same float32 action gives the same step). v0 keeps its float64 action space.
+      `action_dtype` ("float32"/"float64") is the argument behind the two.
     """
 
     metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
@@ -173,7 +178,7 @@ class CartPoleNatCoordEnv(gym.Env):
         self.metadata = dict(self.metadata, render_fps=int(round(1.0 / opts.h)))
         self._sim = SimBatch(opts, 1)
         l = opts.nominal.l  # noqa: E741
-        self.action_space = spaces.Box(-1.0, 1.0, shape=(l,), dtype=np.float64)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(l,), dtype=self.options.action_dtype)
         self.observation_space = observation_space(opts)
         self.obs_slices = observation_slices(opts)
         self._renderer = None

@@ -49,6 +49,7 @@ _KNOWN_KWARGS = (
     "max_tracking_error",
     "max_constraint_residual",
     "render_mode",
+    "action_dtype",
 )
 _CONTROLLER_KEYS = {"Kp", "Kd", "h", "tol_residual", "tol_step", "max_iterations"}
 _PLANT_KEYS = {"alpha", "beta", "substeps"}
@@ -117,6 +118,7 @@ class EnvOptions:
     max_tracking_error: float
     max_constraint_residual: float
     render_mode: str | None
+    action_dtype: type = np.float64
     kwargs: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -267,6 +269,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
             "max_constraint_residual", kwargs.get("max_constraint_residual", 1e-3), *CONSTRAINT_RESIDUAL_RANGE
         ),
         render_mode=render_mode,
+        action_dtype=_action_dtype(kwargs.get("action_dtype", "float64")),
         kwargs=dict(kwargs),
     )
     if randomize is not None:  # the hardest corner must have a reference, or refuse now
@@ -307,6 +310,16 @@ def _trajectory(name: str, raw: Any, cls: type[NatCoordModel], duration: float |
         f"{name} must be a mapping (the {type(default).__name__} schema) or a "
         f"{type(default).__name__}; got {short_repr(raw)}"
     )
+
+
+def _action_dtype(value: Any) -> type:
+    """``action_dtype``: "float64" (the -v0 ids) or "float32" (the -v1 ids, Gymnasium's MuJoCo
+    convention)."""
+    if value in ("float64", np.float64):
+        return np.float64
+    if value in ("float32", np.float32):
+        return np.float32
+    raise ValueError(f"action_dtype must be 'float32' or 'float64'; got {short_repr(value)}")
 
 
 def real_array(name: str, value: Any) -> np.ndarray:

@@ -1,5 +1,5 @@
-"""Gymnasium environments of the hoisting gantry crane: ``CraneHoistNatCoord-v0`` and
-``CraneHoistNatCoordResidual-v0`` — the same environment code as the cart-pole's."""
+"""Gymnasium environments of the hoisting gantry crane: ``CraneHoistNatCoord-v1`` and
+``CraneHoistNatCoordResidual-v1`` — the same environment code as the cart-pole's."""
 
 from __future__ import annotations
 
@@ -21,8 +21,8 @@ class CraneHoistNatCoordEnv(CartPoleNatCoordEnv):
 
     `Box(-1, 1, (2,), float64)`: [F1, F2] / `force_scale` (20 N by default: F2 holds the payload's
     weight, ≈ −9.8 N), saturated to `force_limit` (a number or a list of two, N) when set. In
-    `CraneHoistNatCoordResidual-v0` the action is a residual × `residual_scale` added to the
-    computed-torque controller's forces. Clipping, NaN handling as in `CartPoleNatCoord-v0`.
+    `CraneHoistNatCoordResidual-v1` the action is a residual × `residual_scale` added to the
+    computed-torque controller's forces. Clipping, NaN handling as in `CartPoleNatCoord-v1`.
 
     ## Observation Space
 
@@ -53,7 +53,7 @@ class CraneHoistNatCoordEnv(CartPoleNatCoordEnv):
 
     ## Starting State, Episode End, Arguments
 
-    As `CartPoleNatCoord-v0` (see its docstring), with the crane's parameters in `model` /
+    As `CartPoleNatCoord-v1` (see its docstring), with the crane's parameters in `model` /
     `plant_params` (`m1`, `m2`, `m_w`, `g`, friction), the gains defaulting to K_P = diag(8, 0.8,
     0.8, 8), K_D = diag(20, 4, 4, 20), and `trajectory` in the crane's schema
     `{duration, x2: {x0, moves}, z2: {x0, moves}}`; paths the flatness reference refuses (payload
@@ -63,7 +63,7 @@ class CraneHoistNatCoordEnv(CartPoleNatCoordEnv):
 
     ## Vectorized environment
 
-    `gymnasium.make_vec("ctc_gym:CraneHoistNatCoord-v0", num_envs=N,
+    `gymnasium.make_vec("ctc_gym:CraneHoistNatCoord-v1", num_envs=N,
     vectorization_mode="vector_entry_point")`.
 
     ## Version History
@@ -72,6 +72,10 @@ class CraneHoistNatCoordEnv(CartPoleNatCoordEnv):
       the nominal model's constraints (a fix: before, a plant with another rope length got
       kilonewton forces); episodes with a plant mismatch in the rope or sensor noise differ from
       0.1.0, nominal episodes are bit for bit the same.
+    - v1 (ctc-gym 0.2.0): the action space is float32 (Gymnasium's MuJoCo convention; SB3's
+      `check_env` asks for it); dynamics, observations (float64), rewards and info are those of
+      v0 (the same float32 action gives the same step). v0 keeps its float64 action space.
+      `action_dtype` ("float32"/"float64") is the argument behind the two.
     """
 
     _system = "crane_hoist"

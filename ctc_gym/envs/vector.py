@@ -141,7 +141,7 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         self._limit = min(steps, opts.steps)
         self._sim = SimBatch(opts, self.num_envs)
         l = opts.nominal.l  # noqa: E741
-        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(l,), dtype=np.float64)
+        self.single_action_space = spaces.Box(-1.0, 1.0, shape=(l,), dtype=opts.action_dtype)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.single_observation_space = observation_space(opts)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
@@ -327,20 +327,20 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
 
 
 def make_vector(num_envs: int = 1, **kwargs: Any) -> CartPoleNatCoordVectorEnv:
-    """``vector_entry_point`` of CartPoleNatCoord-v0."""
+    """``vector_entry_point`` of CartPoleNatCoord-v1."""
     return CartPoleNatCoordVectorEnv(num_envs=num_envs, residual=False, **kwargs)
 
 
 def make_residual_vector(num_envs: int = 1, **kwargs: Any) -> CartPoleNatCoordVectorEnv:
-    """``vector_entry_point`` of CartPoleNatCoordResidual-v0."""
+    """``vector_entry_point`` of CartPoleNatCoordResidual-v1."""
     return CartPoleNatCoordVectorEnv(num_envs=num_envs, residual=True, **kwargs)
 
 
 def make_crane_vector(num_envs: int = 1, **kwargs: Any) -> CartPoleNatCoordVectorEnv:
-    """``vector_entry_point`` of CraneHoistNatCoord-v0."""
+    """``vector_entry_point`` of CraneHoistNatCoord-v1."""
     return CartPoleNatCoordVectorEnv(num_envs=num_envs, residual=False, system="crane_hoist", **kwargs)
 
 
 def make_crane_residual_vector(num_envs: int = 1, **kwargs: Any) -> CartPoleNatCoordVectorEnv:
-    """``vector_entry_point`` of CraneHoistNatCoordResidual-v0."""
+    """``vector_entry_point`` of CraneHoistNatCoordResidual-v1."""
     return CartPoleNatCoordVectorEnv(num_envs=num_envs, residual=True, system="crane_hoist", **kwargs)
