@@ -396,3 +396,25 @@ def test_threaded_vector_step_equals_the_serial_one():
     finally:
         numba.set_num_threads(threads)
     np.testing.assert_array_equal(runs[0], runs[1])
+
+
+@pytest.mark.parametrize("stem", ["CartPoleNatCoordResidual", "CraneHoistNatCoord"])
+def test_v1_has_float32_actions_and_v0_still_steps_the_same(stem):
+    """v1 differs from v0 only in the action dtype: the same float32 actions give the same steps."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)  # gymnasium: "v0 is out of date"
+        old = gym.make(f"ctc_gym:{stem}-v0")
+    new = gym.make(f"ctc_gym:{stem}-v1")
+    assert new.action_space.dtype == np.float32 and old.action_space.dtype == np.float64
+    o0, _ = old.reset(seed=4)
+    o1, _ = new.reset(seed=4)
+    assert np.array_equal(o0, o1)
+    rng = np.random.default_rng(0)
+    for _ in range(200):
+        a = rng.uniform(-1.2, 1.2, size=new.action_space.shape).astype(np.float32)
+        r0, r1 = old.step(a), new.step(a)
+        assert np.array_equal(r0[0], r1[0]) and r0[1:4] == r1[1:4]
+    vec = gym.make_vec(f"ctc_gym:{stem}-v1", num_envs=2, vectorization_mode="vector_entry_point")
+    assert vec.single_action_space.dtype == np.float32
