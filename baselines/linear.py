@@ -3,6 +3,8 @@ MPC) and of the physical-limit computation."""
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 
@@ -23,3 +25,26 @@ def linear_model(m1: float, m2: float, L: float, g: float, c: float, h: float) -
     b = np.array([[0.0], [0.0], [1.0 / m1], [-1.0 / (m1 * L)]])
     ad, bd, *_ = cont2discrete((a, b, np.eye(4), np.zeros((4, 1))), h, method="zoh")
     return ad, bd[:, 0], np.array([1.0, L, 0.0, 0.0])
+
+
+def reference_table(options: Any, trajectory: Any) -> np.ndarray:
+    """The nominal model's analytical reference of an episode in minimal coordinates, one row per
+    control instant: [x1, ψ, ẋ1, ψ̇, F1] (N, 5) (m, rad, m/s, rad/s, N). ``trajectory``: an
+    ``ArctanTrajectory`` or its config mapping (``info["trajectory"]`` of a reset)."""
+    from ctc_gym.trajectory import ArctanTrajectory
+
+    traj = trajectory if isinstance(trajectory, ArctanTrajectory) else ArctanTrajectory.from_dict(trajectory)
+    ref = options.nominal.analytical_reference(traj, traj.time_grid(options.h))
+    psi = ref.derived["psi"]
+    return np.column_stack([ref.coordinate("x1"), psi.value, ref.qdot[:, 0], psi.rate, np.ravel(ref.force)])
+
+
+def minimal_state(obs: np.ndarray, slices: dict[str, slice], L: float, steps: int) -> tuple[np.ndarray, int]:
+    """The measured minimal state s = [x1, ψ, ẋ1, ψ̇] of one observation (obs_dim,) of the plain
+    cart-pole env, and the index k of its control instant (from the task phase)."""
+    x1, x2, z2 = obs[slices["q"]]
+    v1, v2, w2 = obs[slices["qdot"]]
+    psi = np.arctan2(x2 - x1, -z2)
+    dpsi = ((v2 - v1) * np.cos(psi) + w2 * np.sin(psi)) / L
+    k = int(round(float(obs[slices["phase"]][0]) * steps))
+    return np.array([x1, psi, v1, dpsi]), k

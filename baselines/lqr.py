@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from .linear import linear_model
+from .linear import linear_model, minimal_state, reference_table
 
 
 class LQRTrackingPolicy:
@@ -52,15 +52,7 @@ class LQRTrackingPolicy:
 
     def reset(self, trajectory: dict | Any) -> None:
         """Precompute the feed-forward s_an(t_k), F1an(t_k) of the episode's trajectory."""
-        from ctc_gym.trajectory import ArctanTrajectory
-
-        traj = (
-            trajectory if isinstance(trajectory, ArctanTrajectory) else ArctanTrajectory.from_dict(trajectory)
-        )
-        t = traj.time_grid(self.options.h)
-        ref = self.options.nominal.analytical_reference(traj, t)
-        psi = ref.derived["psi"]
-        self._table = np.column_stack([ref.coordinate("x1"), psi.value, ref.qdot[:, 0], psi.rate, ref.force])
+        self._table = reference_table(self.options, trajectory)
 
     def on_reset(self, info: dict) -> None:
         self.reset(info["trajectory"])
@@ -73,13 +65,9 @@ class LQRTrackingPolicy:
         L = self.options.nominal.L
         out = np.zeros((obs.shape[0], 1))
         for b in range(obs.shape[0]):
-            x1, x2, z2 = obs[b, sl["q"]]
-            v1, v2, w2 = obs[b, sl["qdot"]]
-            psi = np.arctan2(x2 - x1, -z2)
-            dpsi = ((v2 - v1) * np.cos(psi) + w2 * np.sin(psi)) / L
-            k = int(round(float(obs[b, sl["phase"]][0]) * self.options.steps))
+            s_meas, k = minimal_state(obs[b], sl, L, self.options.steps)
             row = self._table[min(k, self._table.shape[0] - 1)]
-            err = np.array([x1, psi, v1, dpsi]) - row[:4]
+            err = s_meas - row[:4]
             force = row[4] - float((self.K @ err)[0])
             out[b, 0] = force / self.options.force_scale
         return (out[0] if np.asarray(observation).ndim == 1 else out), state

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .linear import linear_model
+from .linear import linear_model, minimal_state, reference_table
 
 
 class MPCPolicy:
@@ -106,18 +106,8 @@ class MPCPolicy:
 
     def reset(self, trajectory: dict | Any) -> None:
         """Precompute sᵃⁿ(t_k), F1ᵃⁿ(t_k) of the episode's path, padded by the horizon."""
-        from ctc_gym.trajectory import ArctanTrajectory
-
-        traj = (
-            trajectory if isinstance(trajectory, ArctanTrajectory) else ArctanTrajectory.from_dict(trajectory)
-        )
-        t = traj.time_grid(self.options.h)
-        ref = self.options.nominal.analytical_reference(traj, t)
-        psi = ref.derived["psi"]
         self._solver = self._new_solver()  # a fresh solver per episode: episodes are independent
-        tab = np.column_stack(
-            [ref.coordinate("x1"), psi.value, ref.qdot[:, 0], psi.rate, np.ravel(ref.force)]
-        )
+        tab = reference_table(self.options, trajectory)
         self._table = np.vstack([tab, np.repeat(tab[-1:], self.H + 1, axis=0)])
 
     def on_reset(self, info: dict) -> None:
@@ -130,12 +120,8 @@ class MPCPolicy:
         sl = self.slices
         out = np.zeros((obs.shape[0], 1))
         for b in range(obs.shape[0]):
-            x1, x2, z2 = obs[b, sl["q"]]
-            v1, v2, w2 = obs[b, sl["qdot"]]
-            psi = np.arctan2(x2 - x1, -z2)
-            dpsi = ((v2 - v1) * np.cos(psi) + w2 * np.sin(psi)) / self.L
-            k = int(round(float(obs[b, sl["phase"]][0]) * self.options.steps))
-            ds0 = np.array([x1, psi, v1, dpsi]) - self._table[k, :4]
+            s_meas, k = minimal_state(obs[b], sl, self.L, self.options.steps)
+            ds0 = s_meas - self._table[k, :4]
             f_ref = self._table[k : k + self.H, 4]
             t0 = time.perf_counter()
             self._solver.update(q=self._lin @ ds0, l=-self._fmax - f_ref, u=self._fmax - f_ref)
