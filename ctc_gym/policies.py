@@ -19,7 +19,9 @@ class ComputedTorquePolicy:
     the controller already runs inside, so the reference policy is the zero residual.
 
     ``predict(observation, state=None, episode_start=None, deterministic=True)`` accepts one
-    observation (obs_dim,) or a batch (B, obs_dim) and returns ``(action, state)``. The
+    observation (obs_dim,) or a batch (B, obs_dim) and returns ``(action, state)``; the action is
+    float64 also on the float32 action spaces of the -v1 ids (the environments take any real
+    array, and a float32 force would differ from the controller's by ~1e-6 N). The
     controller's memory (its previous desired state, its last three Newton solutions) travels
     in ``state``, an array (B, S); rows with ``episode_start`` (or every row when ``state`` is
     None) restart from the measurement in the observation, made consistent with the nominal
@@ -48,7 +50,6 @@ class ComputedTorquePolicy:
         self._qdes, self._ydes, self._stats = np.zeros(n), np.zeros(n), np.zeros(NUM_STATS)
         self._p = np.ascontiguousarray(model.params)
         self._minv = np.ascontiguousarray(model.mass_inv)
-        self.action_dtype = opts.action_dtype  # the env's action space dtype
         self.obs_dim = int(
             base.single_observation_space.shape[0]
             if hasattr(base, "single_observation_space")
@@ -138,7 +139,6 @@ class ComputedTorquePolicy:
                 self._iws,
             )
             actions[b] = w[self.nu : self.nu + self.l] / opts.force_scale
-        actions = actions.astype(self.action_dtype, copy=False)
         if single:
             return actions[0], state
         return actions, state

@@ -17,7 +17,7 @@ from typing import Any
 
 import gymnasium as gym
 import numpy as np
-from gymnasium.wrappers import OrderEnforcing, TimeLimit
+from gymnasium.wrappers import OrderEnforcing
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
@@ -33,8 +33,9 @@ _ENV_IDS = {
 }
 
 #: Wrappers of a ``gymnasium.make`` + ``Monitor`` env whose behaviour the adapter has built in: the
-#: time limit, the reset-before-step order and Monitor's episode statistics.
-_BUILT_IN_WRAPPERS: tuple[type, ...] = (Monitor, TimeLimit, OrderEnforcing)
+#: reset-before-step order and Monitor's episode statistics. (No ``TimeLimit``: the environments
+#: end their episodes themselves, and ``gymnasium.make`` adds none for them.)
+_BUILT_IN_WRAPPERS: tuple[type, ...] = (Monitor, OrderEnforcing)
 
 
 def _split_info(info: dict[str, Any], num: int) -> list[dict[str, Any]]:
@@ -63,7 +64,7 @@ class NativeVecEnv(VecEnv):
     - Episode statistics are built in: at the end of an episode ``infos[i]["episode"]`` is
       ``{"r": return, "l": length [steps], "t": seconds since construction}``, as ``Monitor``
       writes it, so ``evaluate_policy`` and SB3's ``ep_rew_mean`` log work on the bare adapter;
-      ``env_is_wrapped(Monitor)`` (and ``TimeLimit``, ``OrderEnforcing``) is therefore True.
+      ``env_is_wrapped(Monitor)`` (and ``OrderEnforcing``) is therefore True.
       Wrap it in ``VecMonitor`` only for what ``Monitor`` adds beyond that: a ``monitor.csv``
       log (``filename=``) or extra ``info_keywords``; VecMonitor's entry replaces the built-in one
       with the same return and length.
@@ -76,6 +77,7 @@ class NativeVecEnv(VecEnv):
     def __init__(
         self, num_envs: int, residual: bool = True, render_mode: str | None = None, **kwargs: Any
     ) -> None:
+        kwargs.setdefault("action_dtype", "float32")  # as the -v1 ids
         self.venv = CartPoleNatCoordVectorEnv(
             num_envs=num_envs, residual=residual, render_mode=render_mode, **kwargs
         )
@@ -184,7 +186,7 @@ class NativeVecEnv(VecEnv):
 
     def env_is_wrapped(self, wrapper_class: type[gym.Wrapper], indices=None) -> list[bool]:
         """True where ``wrapper_class`` is (a base of) a wrapper whose behaviour is built in:
-        ``Monitor``, ``TimeLimit``, ``OrderEnforcing`` (see the class docstring)."""
+        ``Monitor``, ``OrderEnforcing`` (see the class docstring)."""
         wrapped = any(issubclass(cls, wrapper_class) for cls in _BUILT_IN_WRAPPERS)
         return [wrapped for _ in self._get_indices(indices)]
 
