@@ -32,7 +32,7 @@ import numpy as np
 from ctc_gym._io import atomic_write_text
 
 from .common import PLAIN_ID, UsageError, load_scenario
-from .linear import linear_model
+from .linear import linear_model, minimal_from_natural
 
 #: Scenarios with a force limit, where the floor is well above zero.
 DEFAULT_SCENARIOS = ("paper_saturated", "hard")
@@ -84,20 +84,19 @@ def scenario_limit(name: str) -> dict[str, Any]:
     f_max = float(opts.force_limit[0])
     if not np.isfinite(f_max):
         raise UsageError(f"scenario {name!r} has no force limit: its open-loop floor is zero")
-    pm = opts.plant_model
-    m1, m2, L, g, c = (float(pm.params[i]) for i in range(5))
-    coulomb = float(pm.params[5])
-    obs, info = env.reset(seed=0)
-    q, v = np.asarray(info["q"], dtype=float), np.asarray(info["qdot"], dtype=float)
-    psi = np.arctan2(q[1] - q[0], -q[2])
-    dpsi = ((v[1] - v[0]) * np.cos(psi) + v[2] * np.sin(psi)) / L
-    s0 = np.array([q[0], psi, v[0], dpsi])
+    p = opts.plant_model.as_dict()
+    coulomb = p["coulomb"]
+    _, info = env.reset(seed=0)
+    s0 = minimal_from_natural(np.asarray(info["q"], float), np.asarray(info["qdot"], float), p["L"])
     t = opts.trajectory.time_grid(opts.h)
     target = np.asarray(opts.trajectory(t[1:], 0), dtype=float).reshape(-1)
-    A, B, C = linear_model(m1, m2, L, g, c, opts.h)
+    A, B, C = linear_model(p["m1"], p["m2"], p["L"], p["g"], p["viscous"], opts.h)
     out: dict[str, Any] = {"scenario": name, "force_limit_N": f_max, "coulomb_N": coulomb}
     linear = {}
     for label, fm in (("low", f_max - coulomb), ("high", f_max + coulomb)):
+        if label == "high" and coulomb == 0.0:  # no friction to bracket: the same problem
+            linear["high"] = linear["low"]
+            continue
         force, x2 = optimal_open_loop(A, B, C, s0, target, fm)
         err = x2 - target
         linear[label] = {

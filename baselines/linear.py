@@ -42,9 +42,15 @@ def reference_table(options: Any, trajectory: Any) -> np.ndarray:
 def minimal_state(obs: np.ndarray, slices: dict[str, slice], L: float, steps: int) -> tuple[np.ndarray, int]:
     """The measured minimal state s = [x1, ψ, ẋ1, ψ̇] of one observation (obs_dim,) of the plain
     cart-pole env, and the index k of its control instant (from the task phase)."""
-    x1, x2, z2 = obs[slices["q"]]
-    v1, v2, w2 = obs[slices["qdot"]]
+    k = int(round(float(obs[slices["phase"]][0]) * steps))
+    return minimal_from_natural(obs[slices["q"]], obs[slices["qdot"]], L), k
+
+
+def minimal_from_natural(q: np.ndarray, qdot: np.ndarray, L: float) -> np.ndarray:
+    """s = [x1, ψ, ẋ1, ψ̇] from the cart-pole's natural coordinates q = [x1, x2, z2] and q̇ (each
+    (3,), m and m/s) for a rope of length L [m]."""
+    x1, x2, z2 = q
+    v1, v2, w2 = qdot
     psi = np.arctan2(x2 - x1, -z2)
     dpsi = ((v2 - v1) * np.cos(psi) + w2 * np.sin(psi)) / L
-    k = int(round(float(obs[slices["phase"]][0]) * steps))
-    return np.array([x1, psi, v1, dpsi]), k
+    return np.array([x1, psi, v1, dpsi])

@@ -709,7 +709,6 @@ class ComputedTorqueController:
         self._wm = np.zeros(wm_shape)
         self._iws = np.zeros(n + m, dtype=np.int64)
         self._is_reset = False
-        self._n_shape = (n,)
         self._u_slice = slice(n - l, n)
 
     # ------------------------------------------------------------------ state
@@ -780,10 +779,7 @@ class ComputedTorqueController:
         """
         if not self._is_reset:
             raise RuntimeError("call reset(q, qdot) before the first step")
-        q = np.ascontiguousarray(q, dtype=np.float64)
-        v = np.ascontiguousarray(qdot, dtype=np.float64)
-        if q.shape != self._n_shape or v.shape != self._n_shape:
-            raise ValueError(f"q and qdot must each have shape {self._n_shape}; got {q.shape}, {v.shape}")
+        q, v = self._measurement(q, qdot)
         yc = self._desired(desired)
         self._k.step(
             self._w,
