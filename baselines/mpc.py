@@ -112,6 +112,9 @@ class MPCPolicy:
 
     def on_reset(self, info: dict) -> None:
         self.reset(info["trajectory"])
+        if "plant" in info:  # a randomised plant: the actuator's limit is known to its controller
+            limit = info["plant"]["force_limit"]
+            self._fmax = np.inf if limit is None else float(limit)
 
     def predict(self, observation: np.ndarray, state=None, episode_start=None, deterministic: bool = True):
         if self._table is None:

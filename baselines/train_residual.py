@@ -84,6 +84,7 @@ _RUN_KEYS = {
     "eval_episodes",
     "checkpoint_freq",
     "env_kwargs",
+    "validation",
 }
 #: The zoo's action noise (off-policy algorithms): turned into SB3's ``action_noise`` object.
 _NOISE_KEYS = {"noise_type", "noise_std"}
@@ -128,7 +129,11 @@ _SB3_KEYS = {
     | _NOISE_KEYS,
 }
 #: The extras of the ``ctc_gym`` block (``scenarios`` aside).
-_EXTRA_KEYS = {"eval_freq", "eval_episodes", "checkpoint_freq"}
+_EXTRA_KEYS = {"eval_freq", "eval_episodes", "checkpoint_freq", "validation"}
+#: Validation scores: the primary metric itself, or its ratio to the controller's on the same
+#: episode (mean over the episodes; 1 = as good as the controller), for randomised scenarios where
+#: episodes differ by orders of magnitude in difficulty.
+_VALIDATIONS = ("absolute", "relative")
 _NORMALIZE_KEYS = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "epsilon"}
 _POLICIES = ("MlpPolicy",)
 _NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
@@ -251,6 +256,7 @@ _CHECKS: dict[str, Callable[[Any], str | None]] = {
     "eval_freq": _int(1),
     "eval_episodes": _int(1, 1000),
     "checkpoint_freq": _int(1),
+    "validation": lambda v: None if v in _VALIDATIONS else f"one of {', '.join(_VALIDATIONS)}",
     "env_kwargs": _mapping,
     "policy_kwargs": _mapping,
     "n_steps": _int(1),
@@ -340,6 +346,7 @@ class _Trainer:
         self.args = args
         self.out = Path(args.out)
         self.reporter = reporter
+        self._ctc_scores: list[float] | None = None  # the controller's validation episodes
         if args.algo not in ALGOS:
             raise UsageError(f"--algo must be one of {', '.join(ALGOS)}; got {args.algo!r}")
         known = scenario_names()
@@ -423,6 +430,11 @@ class _Trainer:
             self.hp.get("policy", "MlpPolicy"), venv, seed=self.args.seed, device="cpu", verbose=0, **kwargs
         )
 
+    @property
+    def score_name(self) -> str:
+        """What the validation score is: the primary metric or its ratio to the controller's."""
+        return PRIMARY if self.hp.get("validation", "absolute") == "absolute" else f"{PRIMARY} / ctc's"
+
     def validate(self, model, vecnorm) -> float:
         """Mean primary score of the current deterministic policy on validation seeds."""
         env = gym.make(RESIDUAL_ID, **self.env_kwargs)
@@ -433,11 +445,19 @@ class _Trainer:
                 a, _ = model.predict(o.astype(np.float32), deterministic=True)
                 return a, state
 
-        eps = [
-            rollout(env, _P(), VALIDATION_SEED + j).metrics()
-            for j in range(int(self.hp.get("eval_episodes", 2)))
-        ]
-        return summarize(eps)[PRIMARY]["mean"]
+        seeds = [VALIDATION_SEED + j for j in range(int(self.hp.get("eval_episodes", 2)))]
+        eps = [rollout(env, _P(), s).metrics() for s in seeds]
+        if self.hp.get("validation", "absolute") == "absolute":
+            return summarize(eps)[PRIMARY]["mean"]
+        if self._ctc_scores is None:  # the controller on the same episodes, once
+
+            class _Zero:  # a zero residual: the controller alone
+                def predict(self, obs, state=None, episode_start=None, deterministic=True):
+                    return np.zeros(1, dtype=np.float32), state
+
+            self._ctc_scores = [rollout(env, _Zero(), s).metrics()[PRIMARY] for s in seeds]
+        ratios = [e[PRIMARY] / max(c, 1e-12) for e, c in zip(eps, self._ctc_scores)]
+        return float(np.mean(ratios))
 
     def _load_checkpoint(self, ckpt_dir: Path, venv):
         """The newest checkpoint that loads, as (model, vecnorm, steps); None if there is none.
@@ -570,7 +590,7 @@ class _Trainer:
         print(
             f"trained {args.algo} on {args.scenario}: {model.num_timesteps} timesteps "
             f"({max(remaining, 0)} this run, {max(remaining, 0) / max(wall, 1e-9):.0f} steps/s "
-            f"wall clock); best validation {PRIMARY} = {read_best(eval_csv):.4g}"
+            f"wall clock); best validation {self.score_name} = {read_best(eval_csv):.4g}"
         )
         return 0
 

@@ -45,9 +45,10 @@ def _split_info(info: dict[str, Any], num: int) -> list[dict[str, Any]]:
         if key.startswith("_"):
             continue
         mask = info.get(f"_{key}")
+        parts = _split_info(val, num) if isinstance(val, dict) else None  # nested, as Gymnasium's
         for i in range(num):
             if mask is None or mask[i]:
-                out[i][key] = val[i]
+                out[i][key] = parts[i] if parts is not None else val[i]
     return out
 
 

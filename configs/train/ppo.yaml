@@ -36,3 +36,6 @@ ctc_gym:
     hard: {env_kwargs: {residual_scale: 3.0}}
     paper: {env_kwargs: {residual_scale: 0.2}}
     random_moves: {env_kwargs: {residual_scale: 0.2}}
+    # The generalist: plants, limits, delays, noise and moves drawn per episode. Scored relative
+    # to the controller on 8 validation episodes (their difficulty spans orders of magnitude).
+    randomized: {env_kwargs: {residual_scale: 0.5}, eval_episodes: 8, validation: relative}

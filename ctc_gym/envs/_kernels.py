@@ -287,15 +287,29 @@ def step_one(
             cmd[j] = uctc[b, j] + rscale * act[b, j]
         else:
             cmd[j] = fscale * act[b, j]
-    if ndelay > 0:  # ring buffer of the last ndelay commands; the oldest is applied now
+    nd_b = ndelay[b]
+    if nd_b > 0:  # ring buffer of the last ndelay commands; the oldest is applied now
         p0 = dpos[b]
         for j in range(nl):
             tmp = dbuf[b, p0, j]
             dbuf[b, p0, j] = cmd[j]
             cmd[j] = tmp
-        dpos[b] = (p0 + 1) % ndelay
+        dpos[b] = (p0 + 1) % nd_b
     sat[b] = plant_step_f(
-        q[b], v[b], cmd, umax, applied[b], pp[b], minvp[b], alpha, beta, h, nsub, pws[sc], pwm[sc], piws[sc]
+        q[b],
+        v[b],
+        cmd,
+        umax[b],
+        applied[b],
+        pp[b],
+        minvp[b],
+        alpha,
+        beta,
+        h,
+        nsub,
+        pws[sc],
+        pwm[sc],
+        piws[sc],
     )
     kstep[b] += 1
     pos_res, vel_res = residuals_f(q[b], v[b], pp[b], pws[sc], pwm[sc], piws[sc])

@@ -260,6 +260,8 @@ class CartPoleNatCoordEnv(gym.Env):
             info["newton_converged"] = conv
         if reset:
             info["trajectory"] = sim.entries[0]["trajectory"].to_dict()
+            if opts.randomize_plant is not None:
+                info["plant"] = sim.plant_info(0)
         return info
 
     # ------------------------------------------------------------------ rendering
@@ -273,7 +275,7 @@ class CartPoleNatCoordEnv(gym.Env):
             self._renderer = Renderer(self.render_mode, self.metadata["render_fps"])
         sim = self._sim
         row = sim.reference_row(0)
-        points = self.options.plant_model.render_points(sim.q[0], row[self._pos_cols])
+        points = sim.plants[0].render_points(sim.q[0], row[self._pos_cols])
         return self._renderer.draw(
             points, force=float(sim.applied[0, 0]), t=float(sim.kstep[0]) * self.options.h
         )

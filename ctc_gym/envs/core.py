@@ -50,6 +50,7 @@ _KNOWN_KWARGS = (
     "max_constraint_residual",
     "render_mode",
     "action_dtype",
+    "randomize_plant",
 )
 _CONTROLLER_KEYS = {"Kp", "Kd", "h", "tol_residual", "tol_step", "max_iterations"}
 _PLANT_KEYS = {"alpha", "beta", "substeps"}
@@ -89,6 +90,25 @@ def _mapping(name: str, value: Any, allowed: set[str] | tuple[str, ...]) -> dict
 
 
 @dataclass(frozen=True)
+class PlantRandomization:
+    """The validated ``randomize_plant`` ranges: what each reset draws for the simulated plant.
+
+    ``params``: (name, low, high) per model parameter drawn uniformly; ``force_limit``: (low,
+    high) [N] of a uniform limit (every input the same) or None (the fixed ``force_limit``);
+    ``unbounded_probability``: the probability of no limit at all; ``delays``: the actuator
+    delays [steps] drawn with equal probability, or None (the fixed one); ``noise_position``,
+    ``noise_velocity``: (low, high) of the sensor-noise standard deviations [m, m/s], or None.
+    """
+
+    params: tuple[tuple[str, float, float], ...]
+    force_limit: tuple[float, float] | None
+    unbounded_probability: float
+    delays: tuple[int, ...] | None
+    noise_position: tuple[float, float] | None
+    noise_velocity: tuple[float, float] | None
+
+
+@dataclass(frozen=True)
 class EnvOptions:
     """The validated constructor arguments of the environments (see the env docstring)."""
 
@@ -119,7 +139,24 @@ class EnvOptions:
     max_constraint_residual: float
     render_mode: str | None
     action_dtype: type = np.float64
+    randomize_plant: PlantRandomization | None = None
     kwargs: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def max_delay(self) -> int:
+        """The longest actuator delay an episode can have [steps]."""
+        r = self.randomize_plant
+        return max(self.delay, max(r.delays)) if r is not None and r.delays else self.delay
+
+    @property
+    def noise_possible(self) -> bool:
+        """Whether an episode can have sensor noise."""
+        r = self.randomize_plant
+        levels = [self.noise_position, self.noise_velocity]
+        if r is not None:
+            levels += [r.noise_position[1] if r.noise_position else 0.0]
+            levels += [r.noise_velocity[1] if r.noise_velocity else 0.0]
+        return max(levels) > 0
 
     @property
     def steps(self) -> int:
@@ -270,8 +307,12 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         ),
         render_mode=render_mode,
         action_dtype=_action_dtype(kwargs.get("action_dtype", "float64")),
+        randomize_plant=parse_plant_randomization(kwargs.get("randomize_plant"), cls, plant_model.as_dict()),
         kwargs=dict(kwargs),
     )
+    plants = [plant_model]
+    if opts.randomize_plant is not None:
+        plants = _parameter_corners(plant_model, opts.randomize_plant)
     if randomize is not None:  # the hardest corner must have a reference, or refuse now
         corner = ArctanTrajectory(
             x0=trajectory.x0,
@@ -284,15 +325,124 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
                 ),
             ),
         )
-        try:
-            plant_model.analytical_reference(corner, corner.time_grid(h))  # with off-grid checks
-        except ValueError as exc:
-            raise ValueError(
-                f"randomize_trajectory: the fastest move in the ranges is refused: {exc}"
-            ) from None
+        for pm in plants:
+            try:
+                pm.analytical_reference(corner, corner.time_grid(h))  # with off-grid checks
+            except ValueError as exc:
+                raise ValueError(
+                    f"randomize_trajectory: the fastest move in the ranges is refused: {exc}"
+                ) from None
     else:  # refuse, now, a trajectory without an oscillation-free reference (off-grid checks)
-        plant_model.analytical_reference(trajectory, trajectory.time_grid(h))
+        for pm in plants:
+            try:
+                pm.analytical_reference(trajectory, trajectory.time_grid(h))
+            except ValueError as exc:
+                if pm is plant_model:
+                    raise
+                raise ValueError(
+                    f"randomize_plant: the plant {pm!r} in the ranges is refused: {exc}"
+                ) from None
     return opts
+
+
+_PLANT_EXTRAS = ("force_limit", "actuator_delay_steps", "sensor_noise")
+
+
+def _range_pair(name: str, value: Any, low: float, high: float) -> tuple[float, float]:
+    """A validated [lo, hi] pair inside [low, high]."""
+    if not isinstance(value, (list, tuple)) or len(value) != 2:
+        raise ValueError(f"{name} must be a [low, high] pair; got {short_repr(value)}")
+    lo = in_range(f"{name}[0]", value[0], low, high)
+    hi = in_range(f"{name}[1]", value[1], low, high)
+    if hi < lo:
+        raise ValueError(f"{name} must have low <= high; got {short_repr(value)}")
+    return lo, hi
+
+
+def parse_plant_randomization(
+    raw: Any, cls: type[NatCoordModel], fixed: dict[str, float]
+) -> PlantRandomization | None:
+    """Validate ``randomize_plant`` for a model class ``cls`` whose fixed plant parameters are
+    ``fixed``; every corner of the parameter ranges must make a valid model."""
+    if raw is None:
+        return None
+    raw = _mapping("randomize_plant", raw, tuple(cls.param_names) + _PLANT_EXTRAS)
+    params = []
+    for name in cls.param_names:  # the model's order: the order of the draws
+        if name in raw:
+            params.append((name, *_range_pair(f"randomize_plant.{name}", raw[name], -np.inf, np.inf)))
+    for corner in ({n: lo for n, lo, _ in params}, {n: hi for n, _, hi in params}):
+        cls(**dict(fixed, **corner), prefix="randomize_plant")  # the model's own ranges
+    limit, p_unbounded = None, 0.0
+    if "force_limit" in raw:
+        fl = _mapping("randomize_plant.force_limit", raw["force_limit"], ("range", "unbounded_probability"))
+        if "range" not in fl:
+            raise ValueError("randomize_plant.force_limit needs a range: [low, high] [N]")
+        limit = _range_pair("randomize_plant.force_limit.range", fl["range"], *FORCE_RANGE)
+        p_unbounded = in_range(
+            "randomize_plant.force_limit.unbounded_probability",
+            fl.get("unbounded_probability", 0.0),
+            0.0,
+            1.0,
+        )
+    delays = None
+    if "actuator_delay_steps" in raw:
+        d = raw["actuator_delay_steps"]
+        if not isinstance(d, (list, tuple)) or not d:
+            raise ValueError(
+                "randomize_plant.actuator_delay_steps must be a non-empty list of integers; "
+                f"got {short_repr(d)}"
+            )
+        delays = tuple(
+            int(bounded_int(f"randomize_plant.actuator_delay_steps[{i}]", v, 0, MAX_DELAY_STEPS))
+            for i, v in enumerate(d)
+        )
+    noise = _mapping("randomize_plant.sensor_noise", raw.get("sensor_noise"), ("position", "velocity"))
+    npos = nvel = None
+    if "position" in noise:
+        npos = _range_pair(
+            "randomize_plant.sensor_noise.position", noise["position"], 0.0, POSITION_NOISE_MAX
+        )
+    if "velocity" in noise:
+        nvel = _range_pair(
+            "randomize_plant.sensor_noise.velocity", noise["velocity"], 0.0, VELOCITY_NOISE_MAX
+        )
+    return PlantRandomization(tuple(params), limit, p_unbounded, delays, npos, nvel)
+
+
+def _parameter_corners(opts_plant: NatCoordModel, r: PlantRandomization) -> list[NatCoordModel]:
+    """The plants at the corners of the randomised parameter box (at most 64; beyond that the
+    extremes of each parameter with the others at their fixed values)."""
+    cls, fixed = type(opts_plant), opts_plant.as_dict()
+    ranges = [(n, lo, hi) for n, lo, hi in r.params if hi > lo]
+    if len(ranges) <= 6:
+        corners = [{}]
+        for name, lo, hi in ranges:
+            corners = [dict(c, **{name: v}) for c in corners for v in (lo, hi)]
+    else:
+        corners = [{name: v} for name, lo, hi in ranges for v in (lo, hi)]
+    fixed_draws = {n: lo for n, lo, hi in r.params if hi == lo}
+    return [cls(**dict(fixed, **fixed_draws, **c), prefix="randomize_plant") for c in corners]
+
+
+def draw_plant(opts: EnvOptions, rng: np.random.Generator) -> dict[str, Any]:
+    """One episode's simulated plant under ``randomize_plant`` (draws from ``rng`` in this order:
+    the parameters in the model's order, the force limit (unbounded or not, then its value), the
+    delay, the two noise levels; only what is randomised is drawn)."""
+    r = opts.randomize_plant
+    values = opts.plant_model.as_dict()
+    for name, lo, hi in r.params:
+        values[name] = float(rng.uniform(lo, hi))
+    model = type(opts.plant_model)(**values, prefix="randomize_plant")
+    limit = opts.force_limit
+    if r.force_limit is not None:
+        unbounded = r.unbounded_probability > 0 and float(rng.uniform()) < r.unbounded_probability
+        value = float(rng.uniform(*r.force_limit))
+        limit = np.full(opts.nominal.l, np.inf if unbounded else value)
+    delay = opts.delay if r.delays is None else int(r.delays[int(rng.integers(len(r.delays)))])
+    npos = opts.noise_position if r.noise_position is None else float(rng.uniform(*r.noise_position))
+    nvel = opts.noise_velocity if r.noise_velocity is None else float(rng.uniform(*r.noise_velocity))
+    return {"model": model, "force_limit": limit, "delay": delay, "noise": (npos, nvel)}
 
 
 def _trajectory(name: str, raw: Any, cls: type[NatCoordModel], duration: float | None):
@@ -367,13 +517,16 @@ def layout(model: NatCoordModel) -> dict[str, slice]:
     return out
 
 
-def episode_table(opts: EnvOptions, traj: ArctanTrajectory) -> dict[str, Any]:
+def episode_table(
+    opts: EnvOptions, traj: ArctanTrajectory, plant: NatCoordModel | None = None
+) -> dict[str, Any]:
     """Per-instant table of desired path and analytical reference (of the simulated plant).
 
     Rows k = 0 .. N + max(preview); the reference columns past N repeat the last instant. Also
     the reference's initial state. Cached per (plant parameters, trajectory, h, preview).
+    ``plant``: the simulated plant (default ``opts.plant_model``).
     """
-    pm = opts.plant_model
+    pm = opts.plant_model if plant is None else plant
     extra = int(opts.preview_offsets[-1]) if opts.preview_offsets.size else 0
     key = (type(pm).__name__, tuple(pm.params), traj, opts.h, extra)
     if key in _TABLES:
@@ -442,10 +595,16 @@ class SimBatch:
         self.minvn = np.ascontiguousarray(nom.mass_inv)
         self.cmd, self.applied, self.uctc = f((B, l)), f((B, l)), f((B, l))
         self.sat = f(B, dtype=np.bool_)
-        self.dbuf = f((B, max(opts.delay, 1), l))
+        # Per-env actuation (drawn per episode under randomize_plant): force limit, delay line.
+        self.umax = np.tile(opts.force_limit, (B, 1))
+        self.ndelay = np.full(B, opts.delay, dtype=np.int64)
+        self.dbuf = f((B, max(opts.max_delay, 1), l))
         self.dpos = f(B, dtype=np.int64)
+        self.noise_level = np.tile([opts.noise_position, opts.noise_velocity], (B, 1))
+        self.plants: list[NatCoordModel] = [pm] * B  # each env's simulated plant
+        self.drawn: list[dict[str, Any] | None] = [None] * B
         self.mq, self.mv = f((B, n)), f((B, n))
-        self.noise_on = opts.noise_position > 0 or opts.noise_velocity > 0
+        self.noise_on = opts.noise_possible
         rows = opts.steps + 1 + (int(opts.preview_offsets[-1]) if opts.preview_offsets.size else 0)
         if self.noise_on and B * rows * 2 * n * 8 > MAX_NOISE_BYTES:
             raise ValueError(
@@ -522,7 +681,15 @@ class SimBatch:
         """Start env b on a new episode; all randomness of the episode comes from ``rng``."""
         opts = self.opts
         traj = trajectory if trajectory is not None else sample_trajectory(opts, rng)
-        entry = episode_table(opts, traj)
+        if opts.randomize_plant is not None:
+            drawn = draw_plant(opts, rng)
+            pm = drawn["model"]
+            self.plants[b], self.drawn[b] = pm, drawn
+            self.pp[b], self.minvp[b] = pm.params, pm.mass_inv
+            self.umax[b] = drawn["force_limit"]
+            self.ndelay[b] = drawn["delay"]
+            self.noise_level[b] = drawn["noise"]
+        entry = episode_table(opts, traj, self.plants[b])
         self.entries[b] = entry
         self.pidx[b] = -1
         self.pidx[b] = self._slot(entry)
@@ -540,8 +707,9 @@ class SimBatch:
         self.dpos[b] = 0
         if self.noise_on:
             n = self.n
-            self.noise[b, :, :n] = rng.normal(0.0, opts.noise_position, size=(self.noise.shape[1], n))
-            self.noise[b, :, n:] = rng.normal(0.0, opts.noise_velocity, size=(self.noise.shape[1], n))
+            npos, nvel = self.noise_level[b]
+            self.noise[b, :, :n] = rng.normal(0.0, npos, size=(self.noise.shape[1], n))
+            self.noise[b, :, n:] = rng.normal(0.0, nvel, size=(self.noise.shape[1], n))
         self.rew[b] = 0.0
         self.term[b] = 0
         self.sat[b] = False
@@ -623,7 +791,7 @@ class SimBatch:
             o.residual,
             o.residual_scale,
             o.force_scale,
-            o.force_limit,
+            self.umax,
             self.q,
             self.v,
             self.pp,
@@ -675,7 +843,7 @@ class SimBatch:
             self.term,
             o.max_tracking_error,
             o.max_constraint_residual,
-            o.delay,
+            self.ndelay,
             o.steps,
         )
 
@@ -701,6 +869,17 @@ class SimBatch:
     def newton_stats(self, b: int) -> tuple[int, float, bool]:
         s = self.stats[b]
         return int(s[STAT_ITERATIONS]), float(s[STAT_RESIDUAL]), bool(s[STAT_CONVERGED] > 0)
+
+    def plant_info(self, b: int) -> dict[str, Any]:
+        """What ``randomize_plant`` drew for env b's episode: the plant's parameters, its force
+        limit (None: unbounded), delay and noise levels."""
+        d = self.drawn[b]
+        lim = [None if not np.isfinite(x) else float(x) for x in d["force_limit"]]
+        out: dict[str, Any] = dict(d["model"].as_dict())
+        out["force_limit"] = lim[0] if len(lim) == 1 else lim
+        out["actuator_delay_steps"] = int(d["delay"])
+        out["sensor_noise_position"], out["sensor_noise_velocity"] = (float(x) for x in d["noise"])
+        return out
 
     def reference_row(self, b: int) -> np.ndarray:
         k = min(int(self.kstep[b]), self.opts.steps)

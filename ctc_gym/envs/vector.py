@@ -148,6 +148,7 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         self.obs_slices = observation_slices(opts)
         self._rngs: list[np.random.Generator] | None = None
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
+        self._autoreset_now = np.zeros(self.num_envs, dtype=bool)
         self._all_true = np.ones(self.num_envs, dtype=bool)
         self._all_true.setflags(write=False)
         self._clipped = np.zeros(self.num_envs, dtype=bool)
@@ -235,6 +236,7 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         self._clipped = clipped
         active = ~self._autoreset
         sim.step_all(active)
+        self._autoreset_now = self._autoreset.copy()
         for i in np.flatnonzero(self._autoreset):
             sim.reset_env(int(i), self._rngs[i], None)
         B = self.num_envs
@@ -292,6 +294,17 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
                     reasons[i] = TERMINATION_REASONS[int(sim.term[i])]
                 info["termination_reason"] = reasons
                 info["_termination_reason"] = terminated.copy()
+        fresh = self._all_true if reset else self._autoreset_now
+        if self.options.randomize_plant is not None and fresh.any():
+            # the draws of the sub-envs that started an episode (at reset, or autoreset now)
+            rows = [sim.plant_info(int(i)) if fresh[i] else None for i in range(B)]
+            keys = next(r for r in rows if r is not None)
+            plant = {}
+            for key in keys:
+                col = [r[key] if r is not None else None for r in rows]
+                plant[key] = np.array(col, dtype=object if key == "force_limit" else float)
+                plant[f"_{key}"] = fresh.copy()
+            info["plant"], info["_plant"] = plant, fresh.copy()
         kind = (reset, "termination_reason" in info)  # what the keys depend on
         masks = self._masks.get(kind)
         if masks is None:
@@ -312,7 +325,7 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         frames = []
         for i in range(self.num_envs):
             row = sim._tab[sim.pidx[i], min(int(sim.kstep[i]), self.options.steps)]
-            points = self.options.plant_model.render_points(sim.q[i], row[cols])
+            points = sim.plants[i].render_points(sim.q[i], row[cols])
             frames.append(
                 self._renderer.draw(
                     points, force=float(sim.applied[i, 0]), t=float(sim.kstep[i]) * self.options.h
