@@ -369,7 +369,7 @@ def test_threaded_vector_step_equals_the_serial_one():
     # (one per chunk); the result must not depend on that: same as the one-thread serial loop.
     import numba
 
-    from ctc_gym.envs.core import SimBatch
+    from ctc_gym.envs.batch import SimBatch
 
     if numba.config.NUMBA_NUM_THREADS < 2:
         pytest.skip("one thread only: the parallel path cannot run")

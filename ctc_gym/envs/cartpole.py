@@ -10,9 +10,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from .batch import SimBatch
 from .core import (
     TERMINATION_REASONS,
-    SimBatch,
     info_columns,
     layout,
     observation_slices,

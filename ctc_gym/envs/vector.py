@@ -13,9 +13,9 @@ from gymnasium.vector.utils import batch_space
 from numba import njit
 
 from .._validation import bounded_int
+from .batch import SimBatch
 from .core import (
     TERMINATION_REASONS,
-    SimBatch,
     info_columns,
     layout,
     observation_slices,
