@@ -33,6 +33,25 @@ def scenario_names() -> list[str]:
     return bundled.scenario_names()
 
 
+def scenario_env_id(policy_env_id: str, kwargs: dict[str, Any]) -> str:
+    """The id a policy acts on in a scenario: the scenario's system (its ``system`` argument,
+    default the cart-pole) in the policy's kind of env (plain or residual), -v1."""
+    from ctc_gym.models.base import get_system, system_of
+
+    _, residual = system_of(policy_env_id)
+    try:
+        system = get_system(kwargs.get("system", "cartpole"))
+    except ValueError as exc:
+        raise UsageError(f"scenario: {exc}") from None
+    return f"ctc_gym:{system.env_name(residual)}-v1"
+
+
+def acts_on(policy: Any, kwargs: dict[str, Any]) -> bool:
+    """Whether ``policy`` applies to the scenario's system (``policy.systems``: None = every)."""
+    systems = getattr(policy, "systems", None)
+    return systems is None or kwargs.get("system", "cartpole") in systems
+
+
 def load_scenario(name: str) -> dict[str, Any]:
     """The gymnasium.make kwargs of a scenario (ctc_gym/configs/scenarios/<name>.yaml)."""
     if name not in scenario_names():
@@ -47,6 +66,7 @@ class ZeroPolicy:
     """No force at all (on the plain env)."""
 
     env_id = PLAIN_ID
+    systems = None
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         obs = np.asarray(obs)
@@ -58,6 +78,7 @@ class ReferenceControllerPolicy:
     :class:`~ctc_gym.policies.ComputedTorquePolicy` on the plain env, tested)."""
 
     env_id = RESIDUAL_ID
+    systems = None
 
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         obs = np.asarray(obs)
@@ -117,8 +138,10 @@ class AgentPolicy:
                 raise UsageError(f"{extra}: not YAML ({_one_line(exc)})") from None
             if not isinstance(self.env_kwargs, dict):
                 raise UsageError(f"{extra}: must be a mapping of environment arguments")
+        self.systems = (self.env_kwargs.get("system", "cartpole"),)
+        if self.env_kwargs:
             try:
-                gym.make(RESIDUAL_ID, **self.env_kwargs).close()
+                gym.make(scenario_env_id(RESIDUAL_ID, self.env_kwargs), **self.env_kwargs).close()
             except (TypeError, ValueError) as exc:
                 raise UsageError(f"{extra}: {' '.join(str(exc).split())}") from None
 
@@ -221,6 +244,7 @@ class _PerScenario:
     env_id = PLAIN_ID
 
     def __init__(self, cls) -> None:
+        self.systems = getattr(cls, "systems", None)
         self.cls = cls
         self._by_env: dict[int, Any] = {}
 

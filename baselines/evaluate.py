@@ -37,9 +37,11 @@ from ctc_gym.scoring import PRIMARY, summarize
 from .common import (
     HELD_OUT_SEED,
     UsageError,
+    acts_on,
     load_scenario,
     make_policy,
     rollout,
+    scenario_env_id,
     scenario_names,
     shipped_agents,
 )
@@ -60,10 +62,14 @@ def evaluate(
         series[scen] = {}
         envs: dict[str, gym.Env] = {}
         for spec, policy in built:
+            if not acts_on(policy, kwargs[scen]):  # e.g. the cart-pole's LQR on another system
+                bar.update(episodes)
+                continue
             extra = getattr(policy, "env_kwargs", {})  # an agent's own settings (residual_scale)
-            key = f"{policy.env_id}|{sorted(extra.items())}"
+            env_id = scenario_env_id(policy.env_id, kwargs[scen])
+            key = f"{env_id}|{sorted(extra.items())}"
             if key not in envs:
-                envs[key] = gym.make(policy.env_id, **{**kwargs[scen], **extra})
+                envs[key] = gym.make(env_id, **{**kwargs[scen], **extra})
             env = envs[key]
             actor = policy.bind(env) if hasattr(policy, "bind") else policy
             eps = []

@@ -30,6 +30,9 @@ class LQRTrackingPolicy:
     Call :meth:`reset` with the episode's trajectory (``info["trajectory"]`` of ``env.reset``).
     """
 
+    #: The systems it acts on (it linearises the cart-pole).
+    systems = ("cartpole",)
+
     def __init__(self, env: Any, q_x2: float = 1e4, q_rate: float = 1.0, r: float = 1.0) -> None:
         from scipy.linalg import solve_discrete_are
 

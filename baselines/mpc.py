@@ -37,6 +37,9 @@ class MPCPolicy:
     know the true plant. ``solve_times`` collects the wall time of each QP solve [s].
     """
 
+    #: The systems it acts on (it linearises the cart-pole).
+    systems = ("cartpole",)
+
     def __init__(
         self,
         env: Any,

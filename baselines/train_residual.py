@@ -65,6 +65,7 @@ from .common import (
     _sha256,
     load_scenario,
     rollout,
+    scenario_env_id,
     scenario_names,
 )
 
@@ -369,7 +370,7 @@ class _Trainer:
         self.timesteps = 0
         self.env_kwargs = {**load_scenario(args.scenario), **(self.hp.get("env_kwargs") or {})}
         try:  # the environment checks its own arguments: one line, before anything is written
-            gym.make(RESIDUAL_ID, **self.env_kwargs).close()
+            gym.make(scenario_env_id(RESIDUAL_ID, self.env_kwargs), **self.env_kwargs).close()
         except (TypeError, ValueError) as exc:
             where = f"scenario {args.scenario} + config + --env-kwargs"
             raise UsageError(f"env_kwargs ({where}): {' '.join(str(exc).split())}") from None
@@ -437,7 +438,7 @@ class _Trainer:
 
     def validate(self, model, vecnorm) -> float:
         """Mean primary score of the current deterministic policy on validation seeds."""
-        env = gym.make(RESIDUAL_ID, **self.env_kwargs)
+        env = gym.make(scenario_env_id(RESIDUAL_ID, self.env_kwargs), **self.env_kwargs)
 
         class _P:
             def predict(self, obs, state=None, episode_start=None, deterministic=True):

@@ -1,42 +1,53 @@
 """ctc-gym: computed-torque control of under-actuated systems in natural coordinates.
 
-Importing the package registers the Gymnasium environments ``CartPoleNatCoord``,
-``CartPoleNatCoordResidual``, ``CraneHoistNatCoord`` and ``CraneHoistNatCoordResidual``, each as
-``-v1`` (float32 actions, Gymnasium's MuJoCo convention) and ``-v0`` (float64 actions; otherwise
-identical). ``gymnasium.make("ctc_gym:CartPoleNatCoord-v1")`` imports it.
+Importing the package registers, for every system of the registry (:mod:`ctc_gym.models`), the
+Gymnasium environments ``<Stem>NatCoord`` and ``<Stem>NatCoordResidual`` (e.g.
+``CartPoleNatCoord-v1``, ``CraneHoistNatCoordResidual-v1``), each with a native vector entry
+point: ``-v1`` has float32 actions (Gymnasium's MuJoCo convention), ``-v0`` (where a system has
+it) float64 actions and is otherwise identical. ``gymnasium.make("ctc_gym:CartPoleNatCoord-v1")``
+imports it. A system of your own: :func:`register_system`.
 """
 
 from gymnasium.envs.registration import register, registry
 
 __version__ = "0.2.0"
 
-#: (id stem, env class, vector entry point) of every system's plain and residual env.
-_ENVS = (
-    ("CartPoleNatCoord", "ctc_gym.envs.cartpole:CartPoleNatCoordEnv", "ctc_gym.envs.vector:make_vector"),
-    (
-        "CartPoleNatCoordResidual",
-        "ctc_gym.envs.cartpole:CartPoleNatCoordResidualEnv",
-        "ctc_gym.envs.vector:make_residual_vector",
-    ),
-    (
-        "CraneHoistNatCoord",
-        "ctc_gym.envs.crane:CraneHoistNatCoordEnv",
-        "ctc_gym.envs.vector:make_crane_vector",
-    ),
-    (
-        "CraneHoistNatCoordResidual",
-        "ctc_gym.envs.crane:CraneHoistNatCoordResidualEnv",
-        "ctc_gym.envs.vector:make_crane_residual_vector",
-    ),
-)
 #: The action dtype of each version.
 _VERSIONS = {"v0": "float64", "v1": "float32"}
 
-for _stem, _entry, _vec in _ENVS:
-    for _version, _dtype in _VERSIONS.items():
-        _id = f"{_stem}-{_version}"
-        if _id not in registry:
-            # No max_episode_steps: the env truncates itself at t = duration, whose step count
-            # depends on its own arguments (trajectory duration, controller.h); a fixed count here
-            # would cut longer episodes short.
-            register(id=_id, entry_point=_entry, vector_entry_point=_vec, kwargs={"action_dtype": _dtype})
+
+def register_system(system):
+    """Register ``system`` (a :class:`ctc_gym.models.System`) and its Gymnasium ids: the plain
+    and residual envs of each of its versions, with their vector entry points. Idempotent for
+    the same system; returns the ids."""
+    from .envs import classes_of
+    from .models.base import register as add
+
+    add(system)
+    classes_of(system)
+    ids = []
+    for residual in (False, True):
+        name = system.env_name(residual)
+        for version in system.versions:
+            env_id = f"{name}-{version}"
+            ids.append(env_id)
+            if env_id not in registry:
+                # No max_episode_steps: the env truncates itself at t = duration, whose step count
+                # depends on its own arguments (trajectory duration, controller.h).
+                register(
+                    id=env_id,
+                    entry_point=f"ctc_gym.envs.env:{name}Env",
+                    vector_entry_point=f"ctc_gym.envs.vector:{name}VectorEnv",
+                    kwargs={"action_dtype": _VERSIONS[version]},
+                )
+    return ids
+
+
+def _register_all() -> None:
+    from .models import REGISTRY
+
+    for system in list(REGISTRY.values()):
+        register_system(system)
+
+
+_register_all()

@@ -28,7 +28,7 @@ import copy
 import math
 import os
 import re
-from collections.abc import Callable
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -38,17 +38,27 @@ from . import _bundled
 from ._validation import gain_matrix, in_range
 from ._yaml import MAX_YAML_BYTES, MAX_YAML_DEPTH, _clip, load_yaml_text
 from .controller import ComputedTorqueController
+from .models import REGISTRY
 from .models.base import NatCoordModel
-from .models.cartpole import CartPoleModel
-from .models.crane import CraneHoistModel
 from .plant import Plant, check_force_limit
 from .trajectory import ArctanTrajectory
 
-#: Model classes by the config's ``system`` name.
-SYSTEMS: dict[str, Callable[..., NatCoordModel]] = {
-    "cartpole": CartPoleModel,
-    "crane_hoist": CraneHoistModel,
-}
+
+class _Systems(Mapping):
+    """Model classes by the config's ``system`` name: a view of the system registry."""
+
+    def __getitem__(self, name: str) -> type[NatCoordModel]:
+        return REGISTRY[name].model
+
+    def __iter__(self):
+        return iter(REGISTRY)
+
+    def __len__(self) -> int:
+        return len(REGISTRY)
+
+
+#: Model classes by the config's ``system`` name (every registered system).
+SYSTEMS: Mapping[str, type[NatCoordModel]] = _Systems()
 
 _CONTROLLER_DEFAULTS: dict[str, Any] = {
     "Kp": [8.0, 0.8, 0.8],

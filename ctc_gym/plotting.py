@@ -53,12 +53,12 @@ def plot_case(result, path: str | os.PathLike) -> None:
     lam_keys = sorted(k[:-2] for k in c if k.startswith("lambda") and k.endswith("an"))
     panels.append(
         (
-            "λ [N/m]",
+            "λ [N/m]",  # φ in m² (a squared distance) for every system of the formalism here
             [s for k in lam_keys for s in ((f"{k}an", f"{k}an", "k-", 2.2), (f"{k}d", f"{k}d", "C0--", 1.4))],
         )
     )
     ulabels = input_labels(model)
-    for lab, uname in zip(ulabels, model.input_names):
+    for lab, uname, uunit in zip(ulabels, model.input_names, model.input_units):
         series = []
         if lab == "F" and "Fan_eps" in c:
             series += [
@@ -70,7 +70,7 @@ def plot_case(result, path: str | os.PathLike) -> None:
             (f"{lab}_cmd", f"{uname} (controller)", "C0--", 1.4),
             (f"{lab}_applied", f"{uname} applied", "C3:", 1.6),
         ]
-        panels.append((f"{uname} [N]", series))
+        panels.append((f"{uname} [{uunit}]", series))
 
     ncol = 2
     nrow = int(np.ceil(len(panels) / ncol))

@@ -1,5 +1,5 @@
-"""Drawing a cart with a hanging payload (cart-pole, crane): cart, rope, payload, the desired
-payload position and a force arrow.
+"""Drawing any registered system from its declared scene (``System.scene``): bodies, masses,
+links, the desired output, input arrows and a status line, in the x–z plane.
 
 pygame is imported lazily (``pip install "ctc-gym[render]"``); without it rendering raises
 ``gymnasium.error.DependencyNotInstalled``.
@@ -18,9 +18,12 @@ ARROW_PX = 80.0  # [pixels per newton] of the force arrow
 
 
 class Renderer:
-    """Draws frames; the view follows the cart horizontally so long moves stay in view."""
+    """Draws frames of ``system``; the view follows the scene's ``center`` horizontally so long
+    moves stay in view."""
 
-    def __init__(self, render_mode: str, fps: int) -> None:
+    def __init__(self, render_mode: str, fps: int, system: Any = None) -> None:
+        if system is not None and system.scene is None:
+            raise NotImplementedError(f"the {system.name} system declares no scene to draw")
         try:
             import pygame
         except ImportError as exc:
@@ -34,61 +37,67 @@ class Renderer:
         if render_mode == "human":
             pygame.display.init()
             self.window = pygame.display.set_mode((WIDTH, HEIGHT))
-            pygame.display.set_caption("CartPoleNatCoord")
+            pygame.display.set_caption(f"{system.stem if system is not None else ''}NatCoord")
         else:
             self.window = None
         self.surface = pygame.Surface((WIDTH, HEIGHT))
         self.clock = pygame.time.Clock()
         self.font = pygame.font.Font(None, 20)
+        self.system = system
 
     def __getstate__(self) -> dict[str, Any]:
         # pygame's module, surfaces, font and clock do not pickle: a copy draws on new ones.
-        return {"mode": self.mode, "fps": self.fps}
+        return {"mode": self.mode, "fps": self.fps, "system": self.system}
 
     def __setstate__(self, state: dict[str, Any]) -> None:
-        self.__init__(state["mode"], state["fps"])
+        self.__init__(state["mode"], state["fps"], state.get("system"))
 
-    def draw(self, points: dict, force: float, t: float):
-        """One frame. ``points`` from the model's ``render_points``: cart, payload and desired
-        payload (x, z) [m] and a label; ``force`` is the cart force [N]."""
+    def draw(self, q: np.ndarray, desired: np.ndarray, applied: np.ndarray, t: float):
+        """One frame of the state ``q`` (n,) with the desired outputs ``desired`` (l,) and the
+        applied inputs ``applied`` (l,) at time ``t`` [s]."""
+        scene = self.system.scene(np.asarray(q), np.asarray(desired), np.asarray(applied))
         pg = self.pygame
         surf = self.surface
         surf.fill((255, 255, 255))
-        x1, _ = points["cart"]
-        x2, z2 = points["payload"]
-        xd, zd = points["desired"]
-        cx = 0.5 * (x1 + xd)  # view centre [m]
-        rail_y = 60
+        cx = scene.center  # view centre [m]
+        top = 60
 
         def px(x: float, z: float) -> tuple[int, int]:
-            return int(WIDTH / 2 + (x - cx) * SCALE), int(rail_y - z * SCALE)
+            return int(WIDTH / 2 + (x - cx) * SCALE), int(top - z * SCALE)
 
-        pg.draw.line(surf, (120, 120, 120), (0, rail_y), (WIDTH, rail_y), 2)
-        for k in range(-5, 6):  # metre ticks on the rail
-            x, _ = px(np.floor(cx) + k, 0.0)
-            pg.draw.line(surf, (180, 180, 180), (x, rail_y - 4), (x, rail_y + 4), 1)
-        cart = pg.Rect(0, 0, 60, 26)
-        cart.center = px(x1, 0.0)
-        pg.draw.rect(surf, (40, 70, 160), cart, border_radius=4)
-        dx, _ = px(xd, 0.0)  # desired payload position: dashed line and a ring
-        for y in range(rail_y + 10, HEIGHT - 20, 12):
-            pg.draw.line(surf, (0, 160, 0), (dx, y), (dx, y + 6), 2)
-        pg.draw.circle(surf, (0, 160, 0), px(xd, zd), 14, 2)
-        pg.draw.line(surf, (60, 60, 60), px(x1, 0.0), px(x2, z2), 2)
-        pg.draw.circle(surf, (200, 60, 40), px(x2, z2), 11)
-        ax, ay = px(x1, 0.0)  # force arrow above the cart: ARROW_PX per newton, at most 2.5 N
-        length = int(np.clip(force, -2.5, 2.5) * ARROW_PX)
-        if length != 0:
-            tip = (ax + length, ay - 25)
-            pg.draw.line(surf, (230, 140, 0), (ax, ay - 25), tip, 4)
-            sgn = 1 if length > 0 else -1
-            pg.draw.polygon(
-                surf, (230, 140, 0), [tip, (tip[0] - 10 * sgn, tip[1] - 6), (tip[0] - 10 * sgn, tip[1] + 6)]
-            )
-        text = (
-            f"t = {t:5.2f} s   F = {force:+.3f} N   x2 - x2d = {1e3 * (x2 - xd):+.1f} mm"
-            f"{points.get('label', '')}"
-        )
+        if scene.rail is not None:
+            _, rail_y = px(0.0, scene.rail)
+            pg.draw.line(surf, (120, 120, 120), (0, rail_y), (WIDTH, rail_y), 2)
+            for k in range(-5, 6):  # metre ticks on the rail
+                x, _ = px(np.floor(cx) + k, 0.0)
+                pg.draw.line(surf, (180, 180, 180), (x, rail_y - 4), (x, rail_y + 4), 1)
+        for x, z in scene.targets:  # desired output: dashed line and a ring
+            dx, dy = px(x, z)
+            for y in range(top + 10, HEIGHT - 20, 12):
+                pg.draw.line(surf, (0, 160, 0), (dx, y), (dx, y + 6), 2)
+            pg.draw.circle(surf, (0, 160, 0), (dx, dy), 14, 2)
+        for a, b in scene.links:
+            pg.draw.line(surf, (60, 60, 60), px(*a), px(*b), 2)
+        for x, z, w, h in scene.bodies:
+            rect = pg.Rect(0, 0, max(2, int(w * SCALE)), max(2, int(h * SCALE)))
+            rect.center = px(x, z)
+            pg.draw.rect(surf, (40, 70, 160), rect, border_radius=4)
+        for x, z in scene.masses:
+            pg.draw.circle(surf, (200, 60, 40), px(x, z), 11)
+        for x, z, value in scene.arrows:  # ARROW_PX per unit of input, at most 2.5
+            ax, ay = px(x, z)
+            length = int(np.clip(value, -2.5, 2.5) * ARROW_PX)
+            if length != 0:
+                tip = (ax + length, ay)
+                pg.draw.line(surf, (230, 140, 0), (ax, ay), tip, 4)
+                sgn = 1 if length > 0 else -1
+                pg.draw.polygon(
+                    surf,
+                    (230, 140, 0),
+                    [tip, (tip[0] - 10 * sgn, tip[1] - 6), (tip[0] - 10 * sgn, tip[1] + 6)],
+                )
+        inputs = "  ".join(f"{v:+.3f}" for v in np.asarray(applied).reshape(-1))
+        text = f"t = {t:5.2f} s   u = {inputs}   {scene.label}"
         surf.blit(self.font.render(text, True, (0, 0, 0)), (10, HEIGHT - 22))
         if self.mode == "human":
             self.window.blit(surf, (0, 0))

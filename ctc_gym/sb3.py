@@ -3,7 +3,7 @@
 SB3 has its own ``VecEnv`` API (4-tuple ``step``, the episode reset in the same step, the final
 observation in ``infos[i]["terminal_observation"]``) and no adapter for
 ``gymnasium.vector.VectorEnv``. :class:`NativeVecEnv` provides it for
-:class:`~ctc_gym.envs.vector.CartPoleNatCoordVectorEnv`, so that SB3 trains on N environments
+:class:`~ctc_gym.envs.vector.NatCoordVectorEnv`, so that SB3 trains on N environments
 stepped in one compiled call; it gives the same transitions as SB3's ``DummyVecEnv`` over N
 single environments seeded alike, each wrapped in SB3's ``Monitor`` (tested).
 """
@@ -21,16 +21,8 @@ from gymnasium.wrappers import OrderEnforcing
 from stable_baselines3.common.monitor import Monitor
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from .envs.vector import CartPoleNatCoordVectorEnv
-
-#: Registered id stem of the single environment, by (system, residual); the version follows the
-#: action dtype (-v0 float64, -v1 float32).
-_ENV_IDS = {
-    ("cartpole", False): "CartPoleNatCoord",
-    ("cartpole", True): "CartPoleNatCoordResidual",
-    ("crane_hoist", False): "CraneHoistNatCoord",
-    ("crane_hoist", True): "CraneHoistNatCoordResidual",
-}
+from .envs.vector import NatCoordVectorEnv
+from .models.base import REGISTRY
 
 #: Wrappers of a ``gymnasium.make`` + ``Monitor`` env whose behaviour the adapter has built in: the
 #: reset-before-step order and Monitor's episode statistics. (No ``TimeLimit``: the environments
@@ -53,7 +45,7 @@ def _split_info(info: dict[str, Any], num: int) -> list[dict[str, Any]]:
 
 
 class NativeVecEnv(VecEnv):
-    """SB3 ``VecEnv`` over a :class:`CartPoleNatCoordVectorEnv` (``num_envs``, ``residual``,
+    """SB3 ``VecEnv`` over a :class:`NatCoordVectorEnv` (``num_envs``, ``residual``,
     ``render_mode`` and the environment kwargs as there).
 
     It behaves as SB3's ``DummyVecEnv`` over ``Monitor(gymnasium.make(id, **kwargs))`` of the
@@ -79,9 +71,7 @@ class NativeVecEnv(VecEnv):
         self, num_envs: int, residual: bool = True, render_mode: str | None = None, **kwargs: Any
     ) -> None:
         kwargs.setdefault("action_dtype", "float32")  # as the -v1 ids
-        self.venv = CartPoleNatCoordVectorEnv(
-            num_envs=num_envs, residual=residual, render_mode=render_mode, **kwargs
-        )
+        self.venv = NatCoordVectorEnv(num_envs=num_envs, residual=residual, render_mode=render_mode, **kwargs)
         super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
         self.metadata = dict(self.venv.metadata, render_modes=self.metadata["render_modes"])
         if render_mode is not None:  # gymnasium.make passes it with the kwargs
@@ -97,7 +87,8 @@ class NativeVecEnv(VecEnv):
     def _make_spec(residual: bool, kwargs: dict[str, Any]) -> gym.envs.registration.EnvSpec | None:
         """The registered spec of the matching single env, with ``kwargs`` as ``gymnasium.make``
         would merge them (``max_episode_steps`` goes to the spec's own field)."""
-        stem = _ENV_IDS.get((kwargs.get("system", "cartpole"), bool(residual)))
+        sys_ = REGISTRY.get(kwargs.get("system", "cartpole"))
+        stem = sys_.env_name(bool(residual)) if sys_ is not None else None
         version = "v1" if kwargs.get("action_dtype", "float64") in ("float32", np.float32) else "v0"
         env_id = f"{stem}-{version}"
         if stem is None or env_id not in gym.registry:

@@ -10,7 +10,7 @@ import pytest
 
 import ctc_gym  # noqa: F401
 from ctc_gym.envs import CraneHoistNatCoordEnv, CraneHoistNatCoordResidualEnv
-from ctc_gym.envs.vector import CartPoleNatCoordVectorEnv
+from ctc_gym.envs.vector import NatCoordVectorEnv
 from ctc_gym.policies import ComputedTorquePolicy
 
 IDS = ["ctc_gym:CraneHoistNatCoord-v1", "ctc_gym:CraneHoistNatCoordResidual-v1"]
@@ -52,7 +52,7 @@ def test_same_seed_same_episode():
 @pytest.mark.parametrize("residual", [False, True])
 def test_single_and_vector_agree(residual):
     n = 2
-    vec = CartPoleNatCoordVectorEnv(num_envs=n, residual=residual, system="crane_hoist", **SHORT)
+    vec = NatCoordVectorEnv(num_envs=n, residual=residual, system="crane_hoist", **SHORT)
     cls = CraneHoistNatCoordResidualEnv if residual else CraneHoistNatCoordEnv
     singles = [cls(**SHORT) for _ in range(n)]
     vobs, _ = vec.reset(seed=21)

@@ -13,7 +13,7 @@ from gymnasium.utils.env_checker import check_env
 
 import ctc_gym  # noqa: F401 - registers the ids
 from ctc_gym.envs import CartPoleNatCoordEnv, CartPoleNatCoordResidualEnv
-from ctc_gym.envs.vector import CartPoleNatCoordVectorEnv
+from ctc_gym.envs.vector import NatCoordVectorEnv
 from ctc_gym.policies import ComputedTorquePolicy
 
 IDS = ["ctc_gym:CartPoleNatCoord-v1", "ctc_gym:CartPoleNatCoordResidual-v1"]
@@ -68,7 +68,7 @@ def test_single_and_vector_env_agree_across_resets(residual):
         **HARD,
     )
     n = 3
-    vec = CartPoleNatCoordVectorEnv(num_envs=n, residual=residual, **kwargs)
+    vec = NatCoordVectorEnv(num_envs=n, residual=residual, **kwargs)
     singles = [(CartPoleNatCoordResidualEnv if residual else CartPoleNatCoordEnv)(**kwargs) for _ in range(n)]
     vobs, _ = vec.reset(seed=11)
     sobs = [e.reset(seed=11 + i)[0] for i, e in enumerate(singles)]
@@ -99,7 +99,7 @@ def test_single_and_vector_env_agree_across_resets(residual):
 
 
 def test_vector_env_actions_and_info_arrays():
-    vec = CartPoleNatCoordVectorEnv(num_envs=3, residual=True, **SHORT)
+    vec = NatCoordVectorEnv(num_envs=3, residual=True, **SHORT)
     _, info0 = vec.reset(seed=0)
     with pytest.raises(ValueError, match=r"sub-env\(s\) \[1\] got non-finite"):
         vec.step(np.array([[0.0], [np.nan], [0.0]]))
@@ -308,7 +308,7 @@ def test_make_vec_and_make_without_prior_import():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300)
     assert out.returncode == 0, out.stderr
-    assert "(23,)" in out.stdout and "CartPoleNatCoordVectorEnv (3, 30)" in out.stdout
+    assert "(23,)" in out.stdout and "CartPoleNatCoordResidualVectorEnv (3, 30)" in out.stdout
 
 
 def test_rendering_rgb_array_and_human_headless():
@@ -353,7 +353,7 @@ def test_vector_env_tables_stay_right_past_the_table_cache():
     kwargs = dict(
         SHORT, randomize_trajectory={"distance": [0.2, 0.4], "steepness": [1.0, 1.5], "center": [0.8, 1.2]}
     )
-    vec = CartPoleNatCoordVectorEnv(num_envs=2, residual=True, max_episode_steps=1, **kwargs)
+    vec = NatCoordVectorEnv(num_envs=2, residual=True, max_episode_steps=1, **kwargs)
     singles = [CartPoleNatCoordResidualEnv(**kwargs) for _ in range(2)]
     vobs, _ = vec.reset(seed=40)
     sobs = [e.reset(seed=40 + i)[0] for i, e in enumerate(singles)]
@@ -385,7 +385,7 @@ def test_threaded_vector_step_equals_the_serial_one():
     try:
         for k in (1, 2):
             numba.set_num_threads(k)
-            env = CartPoleNatCoordVectorEnv(num_envs=n, **kwargs)
+            env = NatCoordVectorEnv(num_envs=n, **kwargs)
             obs, _ = env.reset(seed=5)
             rng = np.random.default_rng(0)
             out = [obs]

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import ctc_gym  # noqa: F401
-from ctc_gym.envs.vector import CartPoleNatCoordVectorEnv
+from ctc_gym.envs.vector import NatCoordVectorEnv
 
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
@@ -27,14 +27,14 @@ FORK_SCRIPT = textwrap.dedent(
     import multiprocessing as mp
     import numba
     import numpy as np
-    from ctc_gym.envs.vector import CartPoleNatCoordVectorEnv
+    from ctc_gym.envs.vector import NatCoordVectorEnv
 
     def child(env, actions, conn):
         obs, *_ = env.step(actions)  # the threaded step, in the forked child
         conn.send(obs)
 
     if __name__ == "__main__":
-        env = CartPoleNatCoordVectorEnv(num_envs=64, residual=True)
+        env = NatCoordVectorEnv(num_envs=64, residual=True)
         assert env._sim.B >= env._sim.PARALLEL_MIN
         env.reset(seed=0)
         actions = np.random.default_rng(0).uniform(-1, 1, (64, 1))
@@ -94,7 +94,7 @@ def _copies(env):
 
 
 def test_copied_vector_env_steps_identically_without_compiling_again():
-    env = CartPoleNatCoordVectorEnv(num_envs=3, residual=True, **KW)
+    env = NatCoordVectorEnv(num_envs=3, residual=True, **KW)
     env.reset(seed=4)
     rng = np.random.default_rng(0)
     for _ in range(5):
@@ -133,7 +133,7 @@ def test_copied_single_env_steps_identically_without_compiling_again():
 @pytest.mark.parametrize("vector", [False, True])
 def test_rendered_rgb_array_env_pickles_and_renders_alike(vector):
     if vector:
-        env = CartPoleNatCoordVectorEnv(num_envs=2, residual=True, render_mode="rgb_array", **KW)
+        env = NatCoordVectorEnv(num_envs=2, residual=True, render_mode="rgb_array", **KW)
     else:
         env = gym.make("ctc_gym:CartPoleNatCoordResidual-v1", render_mode="rgb_array", **KW)
     env.reset(seed=1)

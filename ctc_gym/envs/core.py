@@ -11,11 +11,15 @@ from typing import Any
 import numpy as np
 
 from .._validation import bounded_int, finite_float, in_range, short_repr
-from ..config import SYSTEMS
-from ..models.base import NatCoordModel
+from ..models.base import NatCoordModel, System, get_system
 from ..plant import check_force_limit
 from ..trajectory import ArctanTrajectory, Move
 from . import _kernels as K  # noqa: N812 - short name for the kernel module
+from .layout import observation_size as observation_size  # re-exported for the batch
+from .layout import table_columns
+
+#: Compatibility name of :func:`~ctc_gym.envs.layout.table_columns` (the batch reads it).
+layout = table_columns
 
 TERMINATION_REASONS = {
     K.TERM_NONFINITE: "non_finite_state",
@@ -107,6 +111,7 @@ class PlantRandomization:
 class EnvOptions:
     """The validated constructor arguments of the environments (see the env docstring)."""
 
+    system: System
     residual: bool
     nominal: NatCoordModel
     plant_model: NatCoordModel
@@ -165,28 +170,23 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
     if unknown:
         raise ValueError(f"unknown argument(s) {sorted(unknown)}; allowed: {sorted(_KNOWN_KWARGS)}")
     system = kwargs.get("system", "cartpole")
-    if not isinstance(system, str) or system not in SYSTEMS:
-        raise ValueError(f"system must be one of {sorted(SYSTEMS)}; got {short_repr(system)}")
-    cls = SYSTEMS[system]
+    sys_ = get_system(system)
+    cls = sys_.model
     model_kw = _mapping("model", kwargs.get("model"), cls.param_names)
     nominal = cls(**model_kw, prefix="model")
     plant_kw = dict(nominal.as_dict())
     plant_kw.update(_mapping("plant_params", kwargs.get("plant_params"), cls.param_names))
-    friction = _mapping("friction", kwargs.get("friction"), ("viscous", "coulomb", "smoothing"))
-    for key, target in (("viscous", "viscous"), ("coulomb", "coulomb"), ("smoothing", "coulomb_smoothing")):
+    if kwargs.get("friction") and not sys_.friction:
+        raise ValueError(f"friction: the {system} system has no friction to set")
+    friction = _mapping("friction", kwargs.get("friction"), tuple(sys_.friction))
+    for key, target in sys_.friction.items():
         if key in friction:
-            if target not in plant_kw:
-                raise ValueError(f"friction.{key} is not a parameter of the {system} model")
             plant_kw[target] = friction[key]
     try:
         plant_model = cls(**plant_kw, prefix="plant_params")
     except ValueError as exc:
         msg = str(exc)
-        for key, target in (
-            ("viscous", "viscous"),
-            ("coulomb", "coulomb"),
-            ("smoothing", "coulomb_smoothing"),
-        ):
+        for key, target in sys_.friction.items():
             msg = msg.replace(f"plant_params.{target} ", f"friction.{key} ") if key in friction else msg
         raise ValueError(msg) from None
 
@@ -271,6 +271,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
     if render_mode is not None and (not isinstance(render_mode, str) or render_mode not in render_modes):
         raise ValueError(f"render_mode must be None or one of {render_modes}; got {short_repr(render_mode)}")
     opts = EnvOptions(
+        system=sys_,
         residual=residual,
         nominal=nominal,
         plant_model=plant_model,
@@ -493,25 +494,6 @@ _TABLES: OrderedDict[tuple, dict[str, Any]] = OrderedDict()
 _TABLE_CACHE_SIZE = 64
 
 
-def layout(model: NatCoordModel) -> dict[str, slice]:
-    """Column slices of an episode-table row."""
-    n, l, d = model.n, model.l, len(model.derived_names)
-    o = 0
-    out = {}
-    for name, size in (
-        ("pos", l),
-        ("vel", l),
-        ("acc", l),
-        ("q_ref", n),
-        ("derived_ref", d),
-        ("force_ref", l),
-    ):
-        out[name] = slice(o, o + size)
-        o += size
-    out["width"] = slice(0, o)
-    return out
-
-
 def episode_table(
     opts: EnvOptions, traj: ArctanTrajectory, plant: NatCoordModel | None = None
 ) -> dict[str, Any]:
@@ -533,7 +515,7 @@ def episode_table(
     ref = pm.analytical_reference(traj, t_all[: N + 1], midpoints=False)
     if not all(np.all(np.isfinite(a)) for a in (ref.q, ref.qdot, ref.force)):
         raise ValueError("trajectory: the analytical reference is not finite; the path is too steep")
-    lay = layout(pm)
+    lay = table_columns(pm)
     l = pm.l  # noqa: E741
     tab = np.empty((N + 1 + extra, lay["width"].stop))
     d = traj(t_all, 2)
@@ -555,11 +537,6 @@ def episode_table(
     return entry
 
 
-def observation_size(opts: EnvOptions) -> int:
-    """Length of the observation vector."""
-    return max(s.stop for s in observation_slices(opts).values())
-
-
 def reset_trajectory(options: dict[str, Any] | None, opts: EnvOptions) -> ArctanTrajectory | None:
     """The trajectory that ``reset(options=...)`` asks for, validated, or None."""
     if options is None:
@@ -573,81 +550,3 @@ def reset_trajectory(options: dict[str, Any] | None, opts: EnvOptions) -> Arctan
     if abs(traj.duration - duration) > 1e-12:
         raise ValueError(f"reset options: trajectory.duration must equal the env's ({duration:g} s)")
     return traj
-
-
-def info_columns(model: NatCoordModel) -> tuple[list, list]:
-    """Where the per-step ``info`` values live in an episode-table row: ``(errors, refs)`` with
-    errors = [(key, coordinate index, desired column)] and refs = [(key, column)]."""
-    lay = layout(model)
-    names = model.coordinate_names
-    errors = [(f"{names[c]}_error", c, lay["pos"].start + j) for j, c in enumerate(model.controlled)]
-    refs = [(f"{names[j]}_ref", lay["q_ref"].start + j) for j in model.uncontrolled]
-    refs += [(f"{d}_ref", lay["derived_ref"].start + j) for j, d in enumerate(model.derived_names)]
-    return errors, refs
-
-
-def observation_labels(opts: EnvOptions) -> list[tuple[str, str]]:
-    """(name, unit) of each observation entry, in order."""
-    m = opts.nominal
-    names, units = m.coordinate_names, m.coordinate_units
-    ctrl = [names[c] for c in m.controlled]
-    out = [(f"{c} (measured)", u) for c, u in zip(names, units)]
-    out += [(f"d{c}/dt (measured)", f"{u}/s") for c, u in zip(names, units)]
-    out += [(f"{c}d (desired)", "m") for c in ctrl]
-    out += [(f"d{c}d/dt (desired)", "m/s") for c in ctrl]
-    out += [(f"d2{c}d/dt2 (desired)", "m/s^2") for c in ctrl]
-    out += [(f"{c} - {c}d (tracking error)", "m") for c in ctrl]
-    out += [(f"d({c} - {c}d)/dt", "m/s") for c in ctrl]
-    out += [(f"{d} (measured)", u) for d, u in zip(m.derived_names, m.derived_units)]
-    out += [("phase t/T", "1")]
-    for off in opts.preview_offsets:
-        out += [(f"{c}d(t + {off * opts.h:.2f} s) - {c}d(t) (preview)", "m") for c in ctrl]
-    if opts.residual:
-        out += [(f"{u} of the reference controller", "N") for u in m.input_names]
-        out += [(f"{c}d of the reference controller", u) for c, u in zip(names, units)]
-        out += [(f"d{c}d/dt of the reference controller", f"{u}/s") for c, u in zip(names, units)]
-    return out
-
-
-#: Bound of the unbounded observation entries (an episode that would leave it ends, clipped).
-OBS_BOUND = K.OBS_BOUND
-
-
-def observation_space(opts: EnvOptions):
-    """The observation Box: ±OBS_BOUND, derived angles in [−π, π], phase in [0, 1]."""
-    from gymnasium import spaces
-
-    size = observation_size(opts)
-    low = np.full(size, -OBS_BOUND)
-    high = np.full(size, OBS_BOUND)
-    sl = observation_slices(opts)
-    for j, unit in enumerate(opts.nominal.derived_units):
-        if unit == "rad":
-            low[sl["derived"].start + j], high[sl["derived"].start + j] = -np.pi, np.pi
-    low[sl["phase"]], high[sl["phase"]] = 0.0, 1.0
-    return spaces.Box(low, high, dtype=np.float64)
-
-
-def observation_slices(opts: EnvOptions) -> dict[str, slice]:
-    """Named slices of the observation (used by the reference policy)."""
-    m = opts.nominal
-    n, l, d = m.n, m.l, len(m.derived_names)  # noqa: E741
-    o = 0
-    out = {}
-    for name, size in (
-        ("q", n),
-        ("qdot", n),
-        ("desired", 3 * l),
-        ("error", l),
-        ("error_rate", l),
-        ("derived", d),
-        ("phase", 1),
-        ("preview", opts.preview_offsets.size * l),
-    ):
-        out[name] = slice(o, o + size)
-        o += size
-    if opts.residual:
-        for name, size in (("force_reference", l), ("q_des", n), ("qdot_des", n)):
-            out[name] = slice(o, o + size)
-            o += size
-    return out

@@ -13,17 +13,10 @@ from gymnasium.vector.utils import batch_space
 from numba import njit
 
 from .._validation import bounded_int
+from ..models.base import System
 from .batch import SimBatch
-from .core import (
-    TERMINATION_REASONS,
-    info_columns,
-    layout,
-    observation_slices,
-    observation_space,
-    parse_options,
-    real_array,
-    reset_trajectory,
-)
+from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory
+from .layout import info_block, info_columns, info_index, observation_slices, observation_space, table_columns
 
 
 @njit(cache=True)
@@ -61,52 +54,14 @@ def _end_step(active, rew, term, kstep, limit, rewards, terminated, truncated, a
         autoreset[b] = terminated[b] or truncated[b]
 
 
-@njit(cache=True)
-def _info_block(out, h, kstep, nref, q, v, applied, cres, rew, tab, pidx, err, refs, fref, uctc, stats):
-    """The float per-step info of sub-env b in row b of ``out`` (B, K), one column per value (see
-    ``_info_layout``). Rows, not columns, per env: K rows 8 B·B bytes apart would all fall into
-    the same L1 cache set."""
-    n = q.shape[1]
-    nl = applied.shape[1]
-    for b in range(q.shape[0]):
-        s = pidx[b]
-        k = min(kstep[b], nref)
-        out[b, 0] = kstep[b] * h
-        o = 1
-        for i in range(n):
-            out[b, o + i] = q[b, i]
-            out[b, o + n + i] = v[b, i]
-        o += 2 * n
-        for j in range(nl):
-            out[b, o + j] = applied[b, j]
-        o += nl
-        out[b, o] = cres[b]
-        for j in range(3):
-            out[b, o + 1 + j] = rew[b, j]
-        o += 4
-        for j in range(err.shape[0]):
-            out[b, o + j] = q[b, err[j, 0]] - tab[s, k, err[j, 1]]
-        o += err.shape[0]
-        for j in range(refs.shape[0]):
-            out[b, o + j] = tab[s, k, refs[j]]
-        o += refs.shape[0]
-        for j in range(nl):
-            out[b, o + j] = tab[s, k, fref[j]]
-        o += nl
-        if uctc.shape[0] > 0:
-            for j in range(nl):
-                out[b, o + j] = uctc[b, j]
-            out[b, o + nl] = stats[b, 1]
-
-
 #: Largest accepted ``num_envs``.
 MAX_NUM_ENVS = 65_536
 
 
-class CartPoleNatCoordVectorEnv(VectorEnv):
-    """``num_envs`` copies of :class:`~ctc_gym.envs.CartPoleNatCoordEnv` (``residual=False``) or
-    of the residual env (``residual=True``), as one :class:`gymnasium.vector.VectorEnv`; with
-    ``system="crane_hoist"`` the same for the crane environments.
+class NatCoordVectorEnv(VectorEnv):
+    """``num_envs`` copies of a registered system's environment (``system``, default the
+    cart-pole; ``residual=False`` the plain env, ``True`` the residual env), as one
+    :class:`gymnasium.vector.VectorEnv`.
 
     Same arguments as the single env, plus ``num_envs`` and ``max_episode_steps`` (default:
     duration / h). Autoreset mode NEXT_STEP (as Gymnasium's own vector envs): the step after an
@@ -118,6 +73,7 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100, "autoreset_mode": AutoresetMode.NEXT_STEP}
+    _system: str | None = None
 
     def __init__(
         self,
@@ -128,6 +84,10 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         **kwargs: Any,
     ) -> None:
         num_envs = bounded_int("num_envs", num_envs, 1, MAX_NUM_ENVS)
+        if self._system is not None and kwargs.setdefault("system", self._system) != self._system:
+            raise ValueError(
+                f"system must be {self._system!r} for {type(self).__name__}; got {kwargs['system']!r}"
+            )
         self.options = parse_options(
             bool(residual), self.metadata["render_modes"], render_mode=render_mode, **kwargs
         )
@@ -152,40 +112,16 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         self._all_true = np.ones(self.num_envs, dtype=bool)
         self._all_true.setflags(write=False)
         self._clipped = np.zeros(self.num_envs, dtype=bool)
-        self._err_cols, self._ref_cols = info_columns(opts.nominal)
-        fref = layout(opts.nominal)["force_ref"]
-        self._info_rows, self._info_keys = self._info_layout()
+        errors, refs = info_columns(opts.nominal)
+        fref = table_columns(opts.nominal)["force_ref"]
+        self._info_rows, self._info_keys = info_index(opts)
         self._masks: dict[tuple[bool, bool], dict[str, np.ndarray]] = {}
         self._info_args = (
-            np.array([(c, col) for _, c, col in self._err_cols], dtype=np.int64).reshape(-1, 2),
-            np.array([col for _, col in self._ref_cols], dtype=np.int64),
+            np.array([(c, col) for _, c, col in errors], dtype=np.int64).reshape(-1, 2),
+            np.array([col for _, col in refs], dtype=np.int64),
             np.arange(fref.start, fref.stop, dtype=np.int64),
         )
         self._renderer = None
-
-    def _info_layout(self) -> tuple[int, list[tuple[str, Any]]]:
-        """Rows of the float info block (:func:`_info_block`) and how each info key reads it."""
-        n, l = self._sim.n, self._sim.l  # noqa: E741
-        keys: list[tuple[str, Any]] = [("t", 0), ("q", slice(1, 1 + n)), ("qdot", slice(1 + n, 1 + 2 * n))]
-        o = 1 + 2 * n
-        keys.append(("force_applied", o if l == 1 else slice(o, o + l)))
-        o += l
-        keys += [("constraint_residual", o), ("reward_tracking", o + 1)]
-        keys += [("reward_swing", o + 2), ("reward_effort", o + 3)]
-        o += 4
-        for key, _, _ in self._err_cols:
-            keys.append((key, o))
-            o += 1
-        for key, _ in self._ref_cols:
-            keys.append((key, o))
-            o += 1
-        keys.append(("force_ref", o if l == 1 else slice(o, o + l)))
-        o += l
-        if self.options.residual:
-            keys.append(("force_reference", o if l == 1 else slice(o, o + l)))
-            keys.append(("newton_residual", o + l))
-            o += l + 1
-        return o, keys
 
     def __setstate__(self, state: dict[str, Any]) -> None:
         self.__dict__.update(state)
@@ -265,7 +201,7 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         B = self.num_envs
         blk = np.empty((B, self._info_rows))
         empty = sim.uctc[:0]
-        _info_block(
+        info_block(
             blk,
             self.options.h,
             sim.kstep,
@@ -319,16 +255,15 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
         from ..render import Renderer
 
         if self._renderer is None:
-            self._renderer = Renderer("rgb_array", self.metadata["render_fps"])
+            self._renderer = Renderer("rgb_array", self.metadata["render_fps"], self.options.system)
         sim = self._sim
-        cols = layout(self.options.nominal)["pos"]
+        cols = table_columns(self.options.nominal)["pos"]
         frames = []
         for i in range(self.num_envs):
             row = sim._tab[sim.pidx[i], min(int(sim.kstep[i]), self.options.steps)]
-            points = sim.plants[i].render_points(sim.q[i], row[cols])
             frames.append(
                 self._renderer.draw(
-                    points, force=float(sim.applied[i, 0]), t=float(sim.kstep[i]) * self.options.h
+                    sim.q[i], row[cols], sim.applied[i], t=float(sim.kstep[i]) * self.options.h
                 )
             )
         return np.stack(frames)
@@ -339,21 +274,24 @@ class CartPoleNatCoordVectorEnv(VectorEnv):
             self._renderer = None
 
 
-def make_vector(num_envs: int = 1, **kwargs: Any) -> CartPoleNatCoordVectorEnv:
-    """``vector_entry_point`` of CartPoleNatCoord-v1."""
-    return CartPoleNatCoordVectorEnv(num_envs=num_envs, residual=False, **kwargs)
+def vector_class(system: System, residual: bool) -> type[NatCoordVectorEnv]:
+    """The ``vector_entry_point`` class of ``system``'s plain or residual id (made once, kept in
+    this module so that its instances pickle by name)."""
+    from .env import LazyManual
 
+    name = f"{system.env_name(residual)}VectorEnv"
+    cls = globals().get(name)
+    if cls is None or cls._system != system.name:
 
-def make_residual_vector(num_envs: int = 1, **kwargs: Any) -> CartPoleNatCoordVectorEnv:
-    """``vector_entry_point`` of CartPoleNatCoordResidual-v1."""
-    return CartPoleNatCoordVectorEnv(num_envs=num_envs, residual=True, **kwargs)
+        def __init__(self, num_envs: int = 1, residual: bool = residual, **kwargs: Any) -> None:  # noqa: N807
+            NatCoordVectorEnv.__init__(self, num_envs=num_envs, residual=residual, **kwargs)
 
-
-def make_crane_vector(num_envs: int = 1, **kwargs: Any) -> CartPoleNatCoordVectorEnv:
-    """``vector_entry_point`` of CraneHoistNatCoord-v1."""
-    return CartPoleNatCoordVectorEnv(num_envs=num_envs, residual=False, system="crane_hoist", **kwargs)
-
-
-def make_crane_residual_vector(num_envs: int = 1, **kwargs: Any) -> CartPoleNatCoordVectorEnv:
-    """``vector_entry_point`` of CraneHoistNatCoordResidual-v1."""
-    return CartPoleNatCoordVectorEnv(num_envs=num_envs, residual=True, system="crane_hoist", **kwargs)
+        body = {
+            "__doc__": LazyManual(system, residual, kind="vector"),
+            "__init__": __init__,
+            "_system": system.name,
+            "__module__": __name__,
+        }
+        cls = type(name, (NatCoordVectorEnv,), body)
+        globals()[name] = cls
+    return cls

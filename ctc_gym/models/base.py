@@ -162,10 +162,6 @@ class NatCoordModel:
         """Derived quantities of q (..., n), keyed by ``derived_names``."""
         return {}
 
-    def render_points(self, q: np.ndarray, desired: np.ndarray) -> dict[str, Any]:
-        """Cart, payload and desired payload positions (x, z) [m] and a label, for drawing."""
-        raise NotImplementedError(f"{type(self).__name__} cannot be drawn")
-
     @staticmethod
     def trajectory_from_dict(data: dict[str, Any]) -> Any:
         """The desired path from its config form (default: one arctan coordinate)."""
@@ -289,3 +285,149 @@ class NatCoordModel:
 def input_labels(model: NatCoordModel) -> list[str]:
     """Column labels of the inputs: ``F`` for a single input, else the model's input names."""
     return ["F"] if model.l == 1 else list(model.input_names)
+
+
+# ---------------------------------------------------------------------------------- registry
+@dataclass(frozen=True)
+class Quantity:
+    """A named, scored quantity of a task: a tracked output or a derived quantity.
+
+    ``name``: the model's name for it (a coordinate name for an output, a ``derived_names``
+    entry for a derived one); ``unit``; ``scale``: the value that costs one unit of reward, in
+    ``unit`` (rewards divide errors by it); ``symbol``: how the manual writes it; ``meaning``: one
+    line for the manual; ``bounds``: the observation bounds of its measured value, or None
+    (unbounded, ±OBS_BOUND).
+    """
+
+    name: str
+    unit: str
+    scale: float
+    symbol: str = ""
+    meaning: str = ""
+    bounds: tuple[float, float] | None = None
+
+    @property
+    def label(self) -> str:
+        """How tables and the manual write it."""
+        return self.symbol or self.name
+
+
+@dataclass(frozen=True)
+class RenderScene:
+    """What one frame shows, in metres in the x–z plane (z up): ``bodies`` as (x, z, width,
+    height) boxes, ``masses`` as (x, z) discs, ``links`` as ((x0, z0), (x1, z1)) segments,
+    ``targets`` as (x, z) rings (the desired output), ``arrows`` as (x, z, value) input arrows
+    drawn horizontally at (x, z), ``rail`` the height of a track (None: none), ``center`` the x
+    the view follows, and a ``label`` for the status line."""
+
+    bodies: tuple[tuple[float, float, float, float], ...] = ()
+    masses: tuple[tuple[float, float], ...] = ()
+    links: tuple[tuple[tuple[float, float], tuple[float, float]], ...] = ()
+    targets: tuple[tuple[float, float], ...] = ()
+    arrows: tuple[tuple[float, float, float], ...] = ()
+    rail: float | None = None
+    center: float = 0.0
+    label: str = ""
+
+
+@dataclass(frozen=True)
+class System:
+    """Everything the environments, the renderer, scoring and the baselines need to know about
+    one system: its model and its task. A model file declares one and calls :func:`register`.
+
+    Args:
+        name: the registry key and the config's ``system:`` (e.g. ``"cartpole"``).
+        stem: the id stem: ``stem + "NatCoord-v1"`` and ``stem + "NatCoordResidual-v1"``.
+        model: the :class:`NatCoordModel` subclass (its default gains, trajectory schema and
+            analytical reference are the task's).
+        title: one line for the manual.
+        description: the manual's Description section (Markdown).
+        outputs: the tracked outputs, one per input, in the servo constraints' order.
+        derived: the model's derived quantities (``model.derived_names``), scored against the
+            reference.
+        friction: the ``friction`` argument's keys and the model parameters they set (``{}``:
+            the system has none).
+        figure: where the system comes from (e.g. "Fig. 1(c)").
+        cases: the bundled reproduce configs of the system.
+        versions: the registered versions (``"v0"`` float64 actions, ``"v1"`` float32).
+        history: the manual's Version History lines of the system.
+        scene: ``scene(q, desired, applied) -> RenderScene`` for drawing (q (n,) [m], desired (l,)
+            output values, applied (l,) inputs); None: the system is not drawn.
+        param_units: the unit of each model parameter (``model.param_names`` order).
+    """
+
+    name: str
+    stem: str
+    model: type[NatCoordModel]
+    title: str
+    description: str
+    outputs: tuple[Quantity, ...]
+    derived: tuple[Quantity, ...] = ()
+    friction: dict[str, str] = field(default_factory=dict)
+    figure: str = ""
+    cases: tuple[str, ...] = ()
+    versions: tuple[str, ...] = ("v1",)
+    history: tuple[str, ...] = ()
+    scene: Callable[[np.ndarray, np.ndarray, np.ndarray], RenderScene] | None = None
+    param_units: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        m = self.model
+        controlled = tuple(m.coordinate_names[c] for c in m.controlled)
+        if tuple(q.name for q in self.outputs) != controlled:
+            raise ValueError(f"{self.name}: outputs must be the controlled coordinates {controlled}")
+        if tuple(q.name for q in self.derived) != tuple(m.derived_names):
+            raise ValueError(f"{self.name}: derived must declare {tuple(m.derived_names)}")
+        if self.param_units and len(self.param_units) != len(m.param_names):
+            raise ValueError(f"{self.name}: param_units must have one unit per parameter {m.param_names}")
+        unknown = set(self.friction.values()) - set(m.param_names)
+        if unknown:
+            raise ValueError(f"{self.name}: friction sets unknown parameter(s) {sorted(unknown)}")
+        if not all(q.scale > 0 for q in self.outputs + self.derived):
+            raise ValueError(f"{self.name}: every scale must be > 0")
+
+    def env_name(self, residual: bool) -> str:
+        """The id without version: ``CartPoleNatCoord`` or ``CartPoleNatCoordResidual``."""
+        return f"{self.stem}NatCoord{'Residual' if residual else ''}"
+
+    def ids(self) -> list[str]:
+        """Every registered Gymnasium id of the system (plain and residual, each version)."""
+        return [f"{self.env_name(r)}-{v}" for r in (False, True) for v in self.versions]
+
+
+#: The systems, by name, in the order they were registered.
+REGISTRY: dict[str, System] = {}
+
+
+def register(system: System) -> System:
+    """Add ``system`` to the registry (its Gymnasium ids are registered by ``ctc_gym``; a system
+    registered after ``import ctc_gym`` goes through :func:`ctc_gym.register_system`)."""
+    if system.name in REGISTRY and REGISTRY[system.name] != system:
+        raise ValueError(f"a system named {system.name!r} is already registered")
+    if any(s.stem == system.stem and s.name != system.name for s in REGISTRY.values()):
+        raise ValueError(f"the id stem {system.stem!r} is already registered")
+    REGISTRY[system.name] = system
+    return system
+
+
+def get_system(name: Any) -> System:
+    """The registered system called ``name``; ``ValueError`` naming the known ones otherwise."""
+    from .. import models  # noqa: F401  (imports every model file, which registers its system)
+
+    if not isinstance(name, str) or name not in REGISTRY:
+        shown = repr(name) if isinstance(name, str) and len(name) < 60 else type(name).__name__
+        raise ValueError(f"system must be one of {sorted(REGISTRY)}; got {shown}")
+    return REGISTRY[name]
+
+
+def system_of(env_id: str) -> tuple[System, bool]:
+    """The system and the residual flag of a Gymnasium id (with or without ``ctc_gym:`` and
+    the version)."""
+    from .. import models  # noqa: F401
+
+    base = env_id.split(":", 1)[-1].rsplit("-v", 1)[0]
+    for sys_ in REGISTRY.values():
+        for residual in (False, True):
+            if sys_.env_name(residual) == base:
+                return sys_, residual
+    raise ValueError(f"{env_id!r} is not an id of a registered system; known: {sorted(REGISTRY)}")

@@ -32,7 +32,11 @@ from .base import (
     Derived,
     ModelKernels,
     NatCoordModel,
+    Quantity,
     ReferenceTrajectory,
+    RenderScene,
+    System,
+    register,
 )
 
 # Parameter vector layout, shared by the kernels below.
@@ -215,15 +219,6 @@ class CartPoleModel(NatCoordModel):
         """The exact minimal-coordinate inverse dynamics at times t (see "The analytical
         reference" below; ``kwargs`` go to :func:`solve_reference`)."""
         return solve_reference(self, trajectory, t, **kwargs)
-
-    def render_points(self, q: np.ndarray, desired: np.ndarray) -> dict:
-        """Cart, payload and desired payload positions (x, z) [m] for drawing; ``desired`` (l,)."""
-        return {
-            "cart": (float(q[0]), 0.0),
-            "payload": (float(q[1]), float(q[2])),
-            "desired": (float(desired[0]), -self.L),
-            "label": "",
-        }
 
     def paper_epsilon_reference(self, trajectory, t: np.ndarray) -> dict[str, np.ndarray]:
         """The paper's ε-regularised reference (for figures); cached per (model, trajectory, t)."""
@@ -445,3 +440,48 @@ def epsilon_reference(
     fs = 1.0 / float(t[1] - t[0])
     b, a = butter(4, cutoff_hz / (0.5 * fs))
     return {"t": t, "x1": x1, "psi": psi, "force": force, "force_filtered": filtfilt(b, a, force)}
+
+
+# ------------------------------------------------------------------ the task, for the registry
+def _scene(q: np.ndarray, desired: np.ndarray, applied: np.ndarray) -> RenderScene:
+    """Cart on its rail, rope, payload, the desired payload position and the cart force."""
+    x1, x2, z2 = (float(v) for v in q)
+    xd = float(desired[0])
+    L = math.hypot(x2 - x1, z2)
+    return RenderScene(
+        bodies=((x1, 0.0, 0.33, 0.14),),
+        masses=((x2, z2),),
+        links=(((x1, 0.0), (x2, z2)),),
+        targets=((xd, -L),),
+        arrows=((x1, 0.14, float(applied[0])),),
+        rail=0.0,
+        center=0.5 * (x1 + xd),
+        label=f"x2 - x2d = {1e3 * (x2 - xd):+.1f} mm",
+    )
+
+
+SYSTEM = register(
+    System(
+        name="cartpole",
+        stem="CartPole",
+        model=CartPoleModel,
+        title="The paper's cart with a hanging payload (a crane's smallest model)",
+        description=(
+            "The cart-pole of Zelei et al., *Computed torque control of under-actuated dynamical "
+            "systems modeled by natural coordinates*: a cart (mass m1, position x1) on a horizontal "
+            "track, with a payload (mass m2) **hanging** below it on a rigid rope of length L. The "
+            "state is kept in natural coordinates q = [x1, x2, z2] (cart position, payload x and z; "
+            "z up, the payload hangs at z2 ≈ −L). One input, the cart force F1; two degrees of "
+            "freedom. The task: move the **payload** along a prescribed path x2ᵈ(t) (an arctan "
+            "move, by default 1 m centred at t = 6 s) while only the cart is pushed."
+        ),
+        outputs=(Quantity("x2", "m", 0.01, "x2", "payload position"),),
+        derived=(Quantity("psi", "rad", 0.05, "ψ", "rope angle from the vertical", (-math.pi, math.pi)),),
+        friction={"viscous": "viscous", "coulomb": "coulomb", "smoothing": "coulomb_smoothing"},
+        figure="Fig. 1(c) and Section 4 (the case study)",
+        cases=("paper", "paper_saturated"),
+        versions=("v0", "v1"),
+        scene=_scene,
+        param_units=("kg", "kg", "m", "m/s^2", "N s/m", "N", "m/s"),
+    )
+)

@@ -35,7 +35,11 @@ from .base import (
     Derived,
     ModelKernels,
     NatCoordModel,
+    Quantity,
     ReferenceTrajectory,
+    RenderScene,
+    System,
+    register,
 )
 
 _M1, _M2, _MW, _G, _VISC, _COUL, _VEPS = range(7)
@@ -186,15 +190,6 @@ class CraneHoistModel(NatCoordModel):
         q = np.asarray(q, dtype=np.float64)
         return {"theta": np.arctan2(q[..., 1] - q[..., 0], -q[..., 2])}
 
-    def render_points(self, q: np.ndarray, desired: np.ndarray) -> dict:
-        """Cart, payload and desired payload positions (x, z) [m] for drawing; ``desired`` (2,)."""
-        return {
-            "cart": (float(q[0]), 0.0),
-            "payload": (float(q[1]), float(q[2])),
-            "desired": (float(desired[0]), float(desired[1])),
-            "label": f"   rope {q[3]:.3f} m",
-        }
-
     @staticmethod
     def trajectory_from_dict(data: dict):
         """A :class:`~ctc_gym.trajectory.PathTrajectory` of x2 and z2; {} gives DEFAULT_PATH."""
@@ -330,3 +325,49 @@ def flat_reference(model: CraneHoistModel, trajectory, t: np.ndarray, midpoints:
         coordinate_names=model.coordinate_names,
         derived={"theta": Derived(theta, theta_d, theta_dd)},
     )
+
+
+# ------------------------------------------------------------------ the task, for the registry
+def _scene(q: np.ndarray, desired: np.ndarray, applied: np.ndarray) -> RenderScene:
+    """Cart on its rail, rope, payload, the desired payload position and the cart force."""
+    x1, x2, z2, ell = (float(v) for v in q)
+    return RenderScene(
+        bodies=((x1, 0.0, 0.33, 0.14),),
+        masses=((x2, z2),),
+        links=(((x1, 0.0), (x2, z2)),),
+        targets=((float(desired[0]), float(desired[1])),),
+        arrows=((x1, 0.14, float(applied[0])),),
+        rail=0.0,
+        center=0.5 * (x1 + float(desired[0])),
+        label=f"rope {ell:.3f} m   F2 = {float(applied[1]):+.2f} N",
+    )
+
+
+SYSTEM = register(
+    System(
+        name="crane_hoist",
+        stem="CraneHoist",
+        model=CraneHoistModel,
+        title="A gantry crane that also winds its rope (two inputs)",
+        description=(
+            "A gantry crane that also winds its rope: cart x1 pushed by F1, payload (x2, z2) on a "
+            "rope of length ℓ wound by a winch (reflected inertia m_w) with force F2 along the "
+            "rope. Natural coordinates q = [x1, x2, z2, ℓ], one constraint, two inputs, three "
+            "degrees of freedom. The task: the payload follows a planar path (x2ᵈ(t), z2ᵈ(t)), by "
+            "default lift 0.5 m, traverse 1.5 m, lower; the exact reference is flatness-based. "
+            "Paths the reference refuses (the payload falling faster than g, a rope outside "
+            "0.5–2 m) raise at construction."
+        ),
+        outputs=(
+            Quantity("x2", "m", 0.01, "x2", "payload x"),
+            Quantity("z2", "m", 0.01, "z2", "payload z"),
+        ),
+        derived=(Quantity("theta", "rad", 0.05, "θ", "rope angle from the vertical", (-math.pi, math.pi)),),
+        friction={"viscous": "viscous", "coulomb": "coulomb", "smoothing": "coulomb_smoothing"},
+        figure="Fig. 1(c), with a hoist",
+        cases=("crane_hoist",),
+        versions=("v0", "v1"),
+        scene=_scene,
+        param_units=("kg", "kg", "kg", "m/s^2", "N s/m", "N", "m/s"),
+    )
+)

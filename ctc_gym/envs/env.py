@@ -1,0 +1,202 @@
+"""One Gymnasium environment for every registered system: :class:`NatCoordEnv`.
+
+Each registered system gets two classes made from it, ``<Stem>NatCoordEnv`` (the plain env:
+the action is the input) and ``<Stem>NatCoordResidualEnv`` (the computed-torque controller runs
+inside, the action is a residual on top of it), each with its own manual as docstring, generated
+from the system's declaration (:mod:`ctc_gym.envs.manual`). They hold no code of their own.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from ..models.base import System
+from .batch import SimBatch
+from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory
+from .layout import info_block, info_columns, info_index, observation_slices, observation_space, table_columns
+
+
+class NatCoordEnv(gym.Env):
+    """A natural-coordinate system of the registry as a Gymnasium environment.
+
+    ``NatCoordEnv(system="cartpole", residual=False, **kwargs)``; the registered classes (e.g.
+    :class:`ctc_gym.envs.CartPoleNatCoordResidualEnv`) fix ``system`` and ``residual`` and carry
+    the system's manual. ``help()`` on one of those gives the full manual.
+    """
+
+    metadata = {"render_modes": ["human", "rgb_array"], "render_fps": 100}
+    _system: str | None = None
+    _residual = False
+
+    def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
+        if self._system is not None:
+            if kwargs.setdefault("system", self._system) != self._system:
+                raise ValueError(
+                    f"system must be {self._system!r} for {type(self).__name__}; got {kwargs['system']!r}"
+                )
+            residual = self._residual
+        else:
+            residual = bool(kwargs.pop("residual", False))
+        self.options = parse_options(
+            residual, self.metadata["render_modes"], render_mode=render_mode, **kwargs
+        )
+        opts = self.options
+        self.render_mode = render_mode
+        self.metadata = dict(self.metadata, render_fps=int(round(1.0 / opts.h)))
+        self._sim = SimBatch(opts, 1)
+        l = opts.nominal.l  # noqa: E741
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(l,), dtype=opts.action_dtype)
+        self.observation_space = observation_space(opts)
+        self.obs_slices = observation_slices(opts)
+        self._renderer = None
+        self._pos_cols = table_columns(opts.nominal)["pos"]
+        width, self._info_keys = info_index(opts)
+        self._info_row = np.empty((1, width))
+        errors, refs = info_columns(opts.nominal)
+        fref = table_columns(opts.nominal)["force_ref"]
+        self._info_args = (
+            np.array([(c, col) for _, c, col in errors], dtype=np.int64).reshape(-1, 2),
+            np.array([col for _, col in refs], dtype=np.int64),
+            np.arange(fref.start, fref.stop, dtype=np.int64),
+        )
+
+    @property
+    def system(self) -> System:
+        """The system's declaration (its model, outputs, derived quantities, ...)."""
+        return self.options.system
+
+    # ------------------------------------------------------------------ API
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        traj = reset_trajectory(options, self.options)
+        self._sim.reset_env(0, self.np_random, traj)
+        if self.render_mode == "human":
+            self.render()
+        return self._sim.obs[0].copy(), self._info(reset=True)
+
+    def step(self, action):
+        sim = self._sim
+        l = sim.l  # noqa: E741
+        if l == 1 and isinstance(action, (float, int, np.floating, np.integer)):
+            vals: tuple[float, ...] = (float(action),)
+        else:
+            arr = real_array("action", action)
+            if arr.size != l:
+                raise ValueError(f"action must have shape ({l},); got shape {arr.shape}")
+            vals = tuple(float(x) for x in arr.reshape(-1))
+        clipped = False
+        for j, a in enumerate(vals):
+            if not math.isfinite(a):
+                raise ValueError(f"action must be finite; got {list(vals)}")
+            if a > 1.0 or a < -1.0:
+                clipped = True
+                a = 1.0 if a > 1.0 else -1.0
+            sim.act[0, j] = a
+        sim.step_one(0)
+        r = sim.rew[0]
+        reward = float(r[0] + r[1] + r[2])
+        code = int(sim.term[0])
+        terminated = code != 0
+        truncated = (not terminated) and int(sim.kstep[0]) >= self.options.steps
+        info = self._info()
+        info["action_clipped"] = clipped
+        if terminated:
+            info["termination_reason"] = TERMINATION_REASONS[code]
+        if self.render_mode == "human":
+            self.render()
+        return sim.obs[0].copy(), reward, terminated, truncated, info
+
+    def _info(self, reset: bool = False) -> dict[str, Any]:
+        """The info of the current instant (:func:`~ctc_gym.envs.layout.info_fields`)."""
+        sim, opts = self._sim, self.options
+        blk = self._info_row
+        info_block(
+            blk,
+            opts.h,
+            sim.kstep,
+            opts.steps,
+            sim.q,
+            sim.v,
+            sim.applied,
+            sim.cres,
+            sim.rew,
+            sim._tab,
+            sim.pidx,
+            *self._info_args,
+            sim.uctc if opts.residual else sim.uctc[:0],
+            sim.stats,
+        )
+        row = blk[0]
+        info: dict[str, Any] = {}
+        for key, at in self._info_keys:
+            info[key] = float(row[at]) if isinstance(at, int) else row[at].copy()
+        info["saturated"] = bool(sim.sat[0])
+        if opts.residual:
+            it, _, conv = sim.newton_stats(0)
+            info["newton_iterations"] = it
+            info["newton_converged"] = conv
+        if reset:
+            info["trajectory"] = sim.entries[0]["trajectory"].to_dict()
+            if opts.randomize_plant is not None:
+                info["plant"] = sim.plant_info(0)
+        return info
+
+    # ------------------------------------------------------------------ rendering
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn("render() called without a render_mode; pass render_mode='rgb_array'")
+            return None
+        from ..render import Renderer
+
+        if self._renderer is None:
+            self._renderer = Renderer(self.render_mode, self.metadata["render_fps"], self.system)
+        sim = self._sim
+        row = sim.reference_row(0)
+        return self._renderer.draw(
+            sim.q[0], row[self._pos_cols], sim.applied[0], t=float(sim.kstep[0]) * self.options.h
+        )
+
+    def close(self) -> None:
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+
+class LazyManual:
+    """A class's ``__doc__`` written on first read (``help()``, ``cls.__doc__``): the manual
+    needs the system's default options, which cost a reference solve, so importing the package
+    does not pay for the manuals of every system."""
+
+    def __init__(self, system: System, residual: bool, kind: str = "env") -> None:
+        self.system, self.residual, self.kind = system, residual, kind
+        self._text: str | None = None
+
+    def __get__(self, obj: Any, cls: Any = None) -> str:
+        if self._text is None:
+            from .manual import manual, vector_manual
+
+            make = manual if self.kind == "env" else vector_manual
+            self._text = make(self.system, self.residual)
+        return self._text
+
+
+def env_class(system: System, residual: bool) -> type[NatCoordEnv]:
+    """The registered environment class of ``system`` (made once, kept in this module so that
+    its instances pickle by name)."""
+    name = f"{system.env_name(residual)}Env"
+    cls = globals().get(name)
+    if cls is None or cls._system != system.name:
+        body = {
+            "__doc__": LazyManual(system, residual),
+            "_system": system.name,
+            "_residual": residual,
+            "__module__": __name__,
+        }
+        cls = type(name, (NatCoordEnv,), body)
+        globals()[name] = cls
+    return cls
