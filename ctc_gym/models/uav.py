@@ -32,7 +32,7 @@ H depends on q (linearly), so the controller's contraction term is
 ∂(Φ_qᵀλ − H u)/∂q = λ [[I, −I], [−I, I]] − (1/d) [[−2T1 R90, 2T1 R90], [−(T2 − T1) R90, (T2 − T1) R90]].
 
 Summing the G and B rows of M q̈ + Φ_qᵀλ = Q + H u gives m G̈ = (T1 + T2) n − m g e_z; the B rows
-dotted with n give the moment balance J θ̈ = d (T2 − T1) (the rotor at B, ahead of G in θ, raises
+dotted with n give the moment balance J θ̈ = d (T2 − T1) (more thrust at B than at A raises
 θ); the B rows dotted with r give λ = b θ̇² [N/m].
 
 Servo constraints: G follows (xGᵈ(t), zGᵈ(t)): q_c = [xG, zG] (indices 0, 1), q_u = [xB, zB].
@@ -201,6 +201,9 @@ class PlanarQuadrotorModel(NatCoordModel):
     # 0.0359 kg, M_BB = b = 0.0089 kg for the defaults). The paper's 1 kg cart-pole uses ω ≈ 3 rad/s
     # over a 15 s move; this vehicle's moves take a few seconds and its pitch responds in tens of
     # milliseconds, so a faster loop is affordable (ωh = 0.1 at h = 0.01 s for backward Euler).
+    # Measured margins (unbounded thrust): 0.3x to 1x these gains track LATERAL_MOVE at h = 0.005
+    # to 0.02 s; 2x is unstable about hover at h = 0.02 s and 3x at h = 0.01 s (spectral radius of
+    # the one-period closed-loop map > 1); 0.1x loses the lateral move at h >= 0.01 s.
     default_gains: ClassVar[tuple] = ((3.6, 3.6, 0.9, 0.9), (0.72, 0.72, 0.18, 0.18))
     default_force_scale: ClassVar[float] = THRUST_RANGE[1]  # one unit of action = T_max
 
@@ -276,7 +279,9 @@ LATERAL_MOVE = {
 #: Climb 1 m while darting 1 m sideways 0.2 s earlier, in 4 s (pitch up to 0.81 rad): the
 #: reference's thrusts span [−0.0029, 0.3181] N, leaving THRUST_RANGE at both ends — T1 above T_max
 #: by 21 mN (7 %) at t ≈ 1.84 s, T2 below zero by 2.9 mN at t ≈ 2.09 s — so under the rotors'
-#: bounds the vehicle cannot follow it exactly.
+#: bounds the vehicle cannot follow it exactly. Even with unbounded thrust the computed-torque
+#: loop with ``default_gains`` does not hold it: it diverges after the fast pitch reversal (up to
+#: 23 rad/s) at t ≈ 2.1 s, where the total thrust drops to 0.09 N, for h = 0.01 and 0.005 s.
 CLIMB_AND_MOVE = {
     "duration": 4.0,
     "xG": {"x0": 0.0, "moves": [{"distance": 1.0, "steepness": 8.0, "center": 1.8}]},
@@ -321,7 +326,8 @@ def flat_reference(
     ``extras["total_thrust"]`` (N,) [N].
 
     Raises ``ValueError`` if the path needs (nearly) zero total thrust somewhere (|G̈ + g e_z| <=
-    ``MIN_THRUST_RATIO`` g: free fall, where the pitch is undetermined), if its derivatives are
+    ``MIN_THRUST_RATIO`` g on a sample or on the chord of F between two samples: free fall, where
+    the pitch is undetermined), if its derivatives are
     not finite, or if the result misses its equations of motion by more than ``RESIDUAL_RTOL``.
     ``midpoints`` is accepted for interface compatibility (the solution is algebraic: there is no
     iteration to check between the samples).
@@ -341,11 +347,20 @@ def flat_reference(
     F[1] += mass * g
     D = F[0] ** 2 + F[1] ** 2
     thrust = np.sqrt(D)
-    k_min = int(np.argmin(thrust))
-    if not thrust[k_min] > MIN_THRUST_RATIO * mass * g:
+    # Smallest |F| on the samples and on the chords between them: a path whose thrust vector passes
+    # through zero between two samples (F flips, the pitch jumps by π) is caught too.
+    near = thrust.copy()
+    if t.size > 1:
+        a, e = F[:, :-1], F[:, 1:] - F[:, :-1]
+        ee = np.sum(e * e, axis=0)
+        s_c = np.clip(-np.sum(a * e, axis=0) / np.where(ee > 0, ee, 1.0), 0.0, 1.0)
+        chord = np.hypot(a[0] + s_c * e[0], a[1] + s_c * e[1])
+        near[:-1] = np.minimum(near[:-1], chord)
+    k_min = int(np.argmin(near))
+    if not near[k_min] > MIN_THRUST_RATIO * mass * g:
         raise ValueError(
-            f"trajectory: zero total thrust at t = {t[k_min]:.4g} s (|G'' + g e_z| = "
-            f"{thrust[k_min] / mass:.3g} m/s^2): the vehicle would be in free fall and its pitch is "
+            f"trajectory: zero total thrust near t = {t[k_min]:.4g} s (|G'' + g e_z| = "
+            f"{near[k_min] / mass:.3g} m/s^2): the vehicle would be in free fall and its pitch is "
             "undetermined there; slow the descent down"
         )
     theta = np.arctan2(-F[0], F[1])
