@@ -61,7 +61,11 @@ from .base import (
     Derived,
     ModelKernels,
     NatCoordModel,
+    Quantity,
     ReferenceTrajectory,
+    RenderScene,
+    System,
+    register,
 )
 
 # Parameter vector layout, shared by the kernels below.
@@ -413,3 +417,48 @@ def flat_reference(
         derived={"theta": Derived(theta, w, dw)},
         extras={"total_thrust": thrust},
     )
+
+
+# ------------------------------------------------------------------ the task, for the registry
+def _scene(q: np.ndarray, desired: np.ndarray, applied: np.ndarray) -> RenderScene:
+    """The arm (drawn 5x its length to be visible), its rotors, the desired centre, the thrusts."""
+    xg, zg, xb, zb = (float(v) for v in q)
+    k = 5.0
+    bx, bz = xg + k * (xb - xg), zg + k * (zb - zg)
+    ax, az = xg - k * (xb - xg), zg - k * (zb - zg)
+    return RenderScene(
+        bodies=((xg, zg, 0.06, 0.03),),
+        masses=((ax, az), (bx, bz)),
+        links=(((ax, az), (bx, bz)),),
+        targets=((float(desired[0]), float(desired[1])),),
+        center=0.5 * (xg + float(desired[0])),
+        label=f"pitch {math.degrees(math.atan2(zb - zg, xb - xg)):+.1f} deg",
+    )
+
+
+SYSTEM = register(
+    System(
+        name="uav",
+        stem="PlanarQuadrotor",
+        model=PlanarQuadrotorModel,
+        title="A planar quadrotor (an unmanned air vehicle in the vertical plane, two thrusts)",
+        description=(
+            "A Crazyflie-class quadrotor in the vertical x–z plane: a rigid body (m = 27 g, J = "
+            "1.4e-5 kg·m²) with two rotors on an arm of half-length d = 39.7 mm through its centre G. "
+            "Natural coordinates q = [xG, zG, xB, zB]: the centre and one rotor point, one constraint "
+            "|B − G| = d; the inputs are the two thrusts [T1, T2], perpendicular to the arm, so H(q) "
+            "depends on q. Three degrees of freedom, two inputs: the pitch is the internal motion. "
+            "The task: the centre follows a planar path (default: 1 m sideways at 1 m altitude in "
+            "6 s); the exact reference is flatness-based and singular at zero total thrust. A rotor "
+            "gives 0 to 0.2967 N (hover 0.1324 N); a symmetric `force_limit` does not model that."
+        ),
+        outputs=(
+            Quantity("xG", "m", 0.01, "xG", "centre x"),
+            Quantity("zG", "m", 0.01, "zG", "centre z"),
+        ),
+        derived=(Quantity("theta", "rad", 0.05, "θ", "pitch of the arm", (-math.pi, math.pi)),),
+        figure="Fig. 1(a)",
+        scene=_scene,
+        param_units=("kg", "kg m^2", "m", "m/s^2"),
+    )
+)
