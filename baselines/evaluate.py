@@ -32,7 +32,7 @@ import gymnasium as gym
 import numpy as np
 
 from ctc_gym._io import atomic_path, atomic_write_text
-from ctc_gym.scoring import PRIMARY, summarize
+from ctc_gym.scoring import PRIMARY, primary, summarize
 
 from .common import (
     HELD_OUT_SEED,
@@ -111,9 +111,12 @@ def results_table(rows: list[dict[str, Any]]) -> str:
     """Markdown table scenario × policy of the primary score (mean ± std over episodes)."""
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     policies = list(dict.fromkeys(r["policy"] for r in rows))
-    cell = {(r["scenario"], r["policy"]): r["metrics"][PRIMARY] for r in rows}
+    cell = {(r["scenario"], r["policy"]): primary(r["metrics"]) for r in rows}
+    what = "RMS payload error x2 − x2ᵈ [mm]"
+    if any(PRIMARY not in r["metrics"] for r in rows):
+        what = "RMS tracking error [mm] (x2 − x2ᵈ; the norm of the output errors for a system without x2)"
     lines = [
-        f"RMS payload error x2 − x2ᵈ [mm] (mean ± std over {rows[0]['episodes']} held-out "
+        f"{what} (mean ± std over {rows[0]['episodes']} held-out "
         f"episodes from seed {rows[0]['seed']}; lower is better)",
         "",
         "| scenario | " + " | ".join(policies) + " |",
@@ -209,7 +212,7 @@ def _plot_summary(rows: list[dict[str, Any]], path: Path) -> None:
 
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     policies = list(dict.fromkeys(r["policy"] for r in rows))
-    cell = {(r["scenario"], r["policy"]): r["metrics"][PRIMARY] for r in rows}
+    cell = {(r["scenario"], r["policy"]): primary(r["metrics"]) for r in rows}
     fig, ax = plt.subplots(figsize=(max(8, 1.2 * len(scenarios)), 4.5))
     width = 0.8 / len(policies)
     x = np.arange(len(scenarios))

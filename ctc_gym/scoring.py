@@ -7,6 +7,9 @@ the names):
 metric                         definition
 =============================  ======================================================
 ``rms_x2_error_mm``            RMS of x2 − x2ᵈ, millimetres — **the primary score**
+``rms_output_error_mm``        RMS of the norm of the output errors (= the primary score for one
+                               output; the primary score of a system without an x2 output)
+``max_output_error_mm``        max of that norm
 ``max_x2_error_mm``            max |x2 − x2ᵈ|
 ``rms_x1_error_mm``            RMS of x1 − x1ᵃⁿ (cart against the analytical cart path)
 ``max_x1_error_mm``            max |x1 − x1ᵃⁿ|
@@ -34,6 +37,15 @@ import numpy as np
 
 #: The name of the primary score (lower is better).
 PRIMARY = "rms_x2_error_mm"
+#: The primary score of a system whose outputs do not include x2.
+PRIMARY_ANY = "rms_output_error_mm"
+
+
+def primary(metrics: dict[str, Any]) -> Any:
+    """The primary score in ``metrics`` (a metrics dict or a :func:`summarize` dict): the x2
+    error where the system has that output, else the norm of the output errors."""
+    return metrics[PRIMARY] if PRIMARY in metrics else metrics[PRIMARY_ANY]
+
 
 METRICS = (
     "rms_x2_error_mm",
@@ -207,7 +219,10 @@ class EpisodeRecorder:
         errors = {c: np.array([r[f"err_{c}"] for r in self.rows]) for c in self._ctrl}
         errors.update({u: np.array([r[f"err_{u}"] for r in self.rows]) for u, _ in self._unc})
         angles = {d: np.array([r[f"ang_{d}"] for r in self.rows]) for d in self._angles}
-        return general_metrics(
+        outputs = (
+            np.linalg.norm(np.stack([errors[c] for c in self._ctrl], axis=1), axis=1) if T else np.zeros(0)
+        )
+        out = general_metrics(
             self.h,
             errors,
             angles,
@@ -216,3 +231,6 @@ class EpisodeRecorder:
             np.array([r["saturated"] for r in self.rows]),
             np.array([r["constraint_residual"] for r in self.rows]),
         )
+        out[PRIMARY_ANY] = 1e3 * _rms(outputs)
+        out["max_output_error_mm"] = 1e3 * _max(outputs)
+        return out

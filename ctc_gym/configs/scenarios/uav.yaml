@@ -1,0 +1,2 @@
+# The planar quadrotor's default task (1 m sideways at 1 m altitude in 6 s), unbounded thrust.
+system: uav
