@@ -24,8 +24,8 @@ kernel                                      output shape  meaning
 ``period`` (l,) [unit of h]: a positive entry makes that output an angle modulo the period (the
 residual h_i(q) − p_i is wrapped into [−period/2, period/2)), so that a rotor turning many times
 can follow an unwrapped p(t) with an ``atan2`` output; 0 (or an empty tuple) means no wrapping.
-Only the position-level kernel ``output_gamma_jac`` needs second/third derivatives of h, and only
-the velocity+acceleration variant calls it and ``output_gamma``. γ_s is the quadratic form
+``output_gamma`` and ``output_gamma_jac`` (second and third derivatives of h) are called only by
+the velocity+acceleration variant. γ_s is the quadratic form
 Σ_jk ∂²h/∂q_j∂q_k q̇_j q̇_k, so ∂(H_q(q) w)/∂q = ½ ∂γ_s/∂q̇ evaluated at q̇ = w; the Jacobians
 below use that identity instead of a Hessian kernel.
 
@@ -53,6 +53,16 @@ eqs. (16)-(19) written for the whole of q, with the servo constraint itself inst
 for z = [q, y, u, λ] (2n + l + m unknowns): q, y the desired state at t_k [m, m/s], u the
 inputs [N], λ the multipliers; q_prev, y_prev are the desired state of the previous step.
 
+This system is a higher-index DAE (the cart-pole's x2 has relative degree 4 near the vertical),
+and the memory a reset can build from q, q̇, p, ṗ is consistent only at position and velocity
+level: the first ~5 steps after :meth:`GeneralServoController.reset` carry a force transient
+that grows like h⁻² (1.1, 3.6, 13 N at h = 20, 10, 5 ms on the paper's task), after which the
+force is within O(h) of the closed form's. Its input is also sensitive to round-off in the
+residual (at h = 5 ms on the cart-pole a residual of 7e-18 moves u by 1e-9 N), so a few steps in
+a thousand end with the residual at round-off but the relative step just above ``tol_step`` =
+1e-9: flagged not converged, with the best iterate returned; ``tol_step`` = 1e-8 cleared them on
+both models' tasks.
+
 Velocity and acceleration level (``servo_level="velocity+acceleration"``)
 -------------------------------------------------------------------------
 The closed form takes the controlled coordinates' velocity and acceleration from the
@@ -71,10 +81,10 @@ stabilisation of Gear, Gupta and Leimkuhler, applied to the servo constraints):
     H_q(q) y − ṗ = 0                     (l)
     H_q(q) a + γ_s(q, y) − p̈ = 0         (l)
 
-for z = [q, y, u, λ, μ1, μ2] (2n + 3l + m unknowns; μ1 [unit of h·s⁰], μ2 [unit of h / s] are
-O(h²) on smooth motion). For h(q) = S_cᵀq, G = S_c: the S_uᵀ rows are eqs. (16)-(17), the S_cᵀ
-rows only define μ, and the servo rows are q_c = p, y_c = ṗ and eq. (18) — the closed-form
-system exactly, so the two controllers agree to Newton tolerance.
+for z = [q, y, u, λ, μ1, μ2] (2n + 3l + m unknowns; for coordinate outputs μ1 [m] and μ2 [m/s]
+are O(h²) on smooth motion). For h(q) = S_cᵀq, G = S_c: the S_uᵀ rows are eqs. (16)-(17), the
+S_cᵀ rows only define μ, and the servo rows are q_c = p, y_c = ṗ and eq. (18) — the closed-form
+system exactly, so the two controllers agree to Newton tolerance. There is no start-up transient.
 
 Implementation
 --------------
@@ -86,9 +96,11 @@ Implementation
 * Newton as in :func:`ctc_gym.controller.step`: warm start from the quadratic extrapolation of
   the last three solutions or from the last one (whichever was the better guess at the last
   step); stop when max|F| <= ``tol_residual`` and max|Δw_i|/(1 + |w_i|) <= ``tol_step``; LU with
-  partial pivoting, SVD least squares only if LU fails (flagged); if not converged, the iterate
-  with the smallest residual is kept and ``converged`` is False — the output is never NaN. The
-  statistics vector has the layout of :mod:`ctc_gym.controller` (``STAT_*``).
+  partial pivoting of the row- and column-equilibrated Jacobian (:func:`_equilibrate`), SVD least
+  squares only if LU fails (flagged; ``condition`` is that of the unscaled Jacobian); if not
+  converged, the iterate with the smallest residual is kept and ``converged`` is False — the
+  output is never NaN. The statistics vector has the layout of :mod:`ctc_gym.controller`
+  (``STAT_*``).
 * Reset: the measured state is made consistent with φ(q) = 0 and h(q) = p(t_0) by Gauss–Newton
   in the mass-weighted metric M⁻¹ (least change of kinetic-energy norm), and q̇ with
   Φ_q q̇ = 0, H_q q̇ = ṗ(t_0); a state that meets them to ``tol_residual`` is taken as it is.
@@ -735,10 +747,12 @@ def _output_directions(q_prev, p, wm):
 def _equilibrate(J, rs, cs, nw):
     """Scale J in place to D_r J D_c, rows then columns to unit max-norm (rs, cs: the diagonals).
 
-    Exact arithmetic takes the same Newton step; in floating point the LU solve of the scaled
-    matrix is far more accurate here: the position-level system's rows and columns differ by
-    powers of h, and its condition number (~1e7 at h = 0.01 s on the cart-pole) drops to ~1e4.
-    A zero or non-finite row or column keeps scale 1 (LU then fails and SVD takes over)."""
+    Exact arithmetic takes the same Newton step. The position-level system's rows and columns
+    differ by powers of h; scaling takes the condition number of the factorised matrix from ~2e8
+    to ~2e4 on the cart-pole at h = 5 ms. Measured effect on the four runs (cart-pole, crane;
+    unbounded, saturated) at h = 5 ms: steps flagged not converged at round-off 16 instead of 20
+    of 12004 with ``tol_step`` = 1e-9, 0 instead of 6 with 1e-8. A zero or non-finite row or
+    column keeps scale 1 (LU then fails and SVD takes over)."""
     for i in range(nw):
         r = 0.0
         for j in range(nw):
