@@ -501,7 +501,9 @@ def flat_reference(
     come from Taylor-mode differentiation (``ctc_gym._jets``). The rim points follow from the
     angles; the multipliers λ (N, 2) [N/m] solve the equations of motion in natural coordinates
     in the least-squares sense (exactly, for the radial components), and ``residual`` [N] is the
-    largest of |M q̈ + Φ_qᵀλ − Q − H τ|, |φ(q)| and |Φ_q q̇| over the samples.
+    largest of |M q̈ + Φ_qᵀλ − Q − H τ|, |φ(q)| and |Φ_q q̇| over the samples. (It checks the
+    algebra — the rotor's equation with the asin law, the circles, the rim points' kinematics — not
+    that θ̇1, θ̈1 are θ1's derivatives: the jets make them so, and the tests check it.)
 
     ``t``: (N,) sample times [s]. ``midpoints``: also check, between the samples, that the twist
     stays within ±90° (|J2 θ̈2ᵈ / k| < 1).
