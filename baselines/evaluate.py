@@ -85,6 +85,7 @@ def evaluate(
                 "episodes": episodes,
                 "seed": seed,
                 "metrics": summarize(eps),
+                "episode_scores": [primary(e) for e in eps],
             }
             times = getattr(actor, "solve_times", None)
             if times:  # an optimising baseline: its cost per control step
@@ -136,6 +137,9 @@ def results_table(rows: list[dict[str, Any]]) -> str:
         lines.append(f"| {s} | " + " | ".join(vals) + " |")
     solve = [(r["scenario"], r["solve_time_us"]) for r in rows if "solve_time_us" in r]
     text = "\n".join(lines) + "\n\n" + force_table(rows)
+    relative = relative_table(rows)
+    if relative:
+        text += "\n" + relative
     if solve:
         text += (
             "\nMPC solve time per control step [µs] (median / max): "
@@ -143,6 +147,63 @@ def results_table(rows: list[dict[str, Any]]) -> str:
             + "\n"
         )
     return text
+
+
+def relative_scores(rows: list[dict[str, Any]]) -> dict[str, np.ndarray]:
+    """Per policy, its primary score over the controller's on the same held-out episode, as an
+    array (episodes, scenarios), over the scenarios where both ran (1 = as good as the
+    controller, below 1 better)."""
+    ctc = {r["scenario"]: r["episode_scores"] for r in rows if r["policy"] == "ctc" and "episode_scores" in r}
+    out: dict[str, np.ndarray] = {}
+    for p in dict.fromkeys(r["policy"] for r in rows):
+        if p in ("ctc", "zero"):
+            continue
+        cols = [
+            np.asarray(r["episode_scores"]) / np.maximum(np.asarray(ctc[r["scenario"]]), 1e-12)
+            for r in rows
+            if r["policy"] == p and r["scenario"] in ctc and "episode_scores" in r
+        ]
+        if cols and len({c.size for c in cols}) == 1:
+            out[p] = np.stack(cols, axis=1)
+    return out
+
+
+def relative_table(rows: list[dict[str, Any]], reps: int = 5000) -> str:
+    """Markdown table: each policy's score relative to the controller's on the same episodes —
+    the IQM over scenarios × episodes with its stratified-bootstrap 95 % CI (rliable, when
+    installed), the mean, the worst case (max over every episode) and where it is, and the number
+    of scenarios where it is worse than the controller on average."""
+    rel = relative_scores(rows)
+    if not rel:
+        return ""
+    scen = [r["scenario"] for r in rows if r["policy"] == "ctc" and "episode_scores" in r]
+    try:
+        from .aggregate import iqm_with_ci
+
+        est = iqm_with_ci(rel, reps=reps, seed=0)
+    except ImportError:  # rliable is in the sweep extra
+        from scipy.stats import trim_mean
+
+        est = {k: (float(trim_mean(v.reshape(-1), 0.25)), float("nan"), float("nan")) for k, v in rel.items()}
+    lines = [
+        "Score relative to the controller on the same held-out episodes (RMS error / ctc's; below 1 "
+        "is better): IQM over scenarios × episodes [95 % CI], mean, worst episode, scenarios worse "
+        "than ctc on average",
+        "",
+        "| policy | IQM [CI] | mean | worst (scenario) | worse than ctc |",
+        "|---|---|---|---|---|",
+    ]
+    for p, v in rel.items():
+        names = [r["scenario"] for r in rows if r["policy"] == p and r["scenario"] in scen]
+        worst = np.unravel_index(int(np.argmax(v)), v.shape)
+        iqm, lo, hi = est[p]
+        ci = f" [{lo:.3g}, {hi:.3g}]" if np.isfinite(lo) else ""
+        worse = [n for j, n in enumerate(names) if v[:, j].mean() > 1.0]
+        lines.append(
+            f"| {p} | {iqm:.3g}{ci} | {v.mean():.3g} | {v[worst]:.3g} ({names[worst[1]]}) | "
+            f"{len(worse)} of {len(names)}{': ' + ', '.join(worse) if worse else ''} |"
+        )
+    return "\n".join(lines) + "\n"
 
 
 def force_table(rows: list[dict[str, Any]]) -> str:
