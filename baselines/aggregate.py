@@ -206,13 +206,27 @@ def summary_markdown(summary: dict[str, Any], title: str) -> str:
         "| selected seed (its score) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for r in summary["rows"]:
+    base = summary.get("baselines") or {}
+    done: set[str] = set()
+    rows = summary["rows"]
+    for i, r in enumerate(rows):
         ctc = f"{r['ctc']:.3g}" if r["ctc"] else "—"
         lines.append(
             f"| {r['scenario']} | {group_label(r)} | {len(r['seeds'])} | {r['iqm']:.3g} | "
             f"[{r['ci_low']:.3g}, {r['ci_high']:.3g}] | {r['median']:.3g} | "
             f"{r['min']:.3g} – {r['max']:.3g} | {ctc} | {r['selected_seed']} ({r['selected_score']:.3g}) |"
         )
+        last = i + 1 == len(rows) or rows[i + 1]["scenario"] != r["scenario"]
+        if last and r["scenario"] not in done:  # the baselines of the scenario, as rows
+            done.add(r["scenario"])
+            mpc = base.get("mpc", {}).get(r["scenario"])
+            if mpc is not None:
+                lines.append(f"| {r['scenario']} | MPC (baseline) | — | {mpc:.3g} | — | — | — | {ctc} | — |")
+            lim = base.get("limit", {}).get(r["scenario"])
+            if lim is not None:
+                val = f"{lim[0]:.3g}" if abs(lim[1] - lim[0]) < 1e-9 else f"{lim[0]:.3g} – {lim[1]:.3g}"
+                label = "physical limit (open-loop optimum)"
+                lines.append(f"| {r['scenario']} | {label} | — | {val} | — | — | — | {ctc} | — |")
     picks = [r for r in summary["rows"] if r.get("selected_trial")]
     if picks:
         lines += ["", "Ship the selected seed of a row (its folder under DIR/trials/):", "", "```bash"]

@@ -579,6 +579,41 @@ def reference_scores(spec: dict[str, Any], out: Path) -> dict[str, float]:
     return cached["scores"]
 
 
+def baseline_scores(spec: dict[str, Any], out: Path) -> dict[str, dict[str, Any]]:
+    """The non-learning baselines beside the agents (cached in DIR/baselines.json): MPC on the
+    same held-out episodes where it applies, and the physical limit (``baselines.limits``: the
+    clairvoyant open-loop optimum, as a [low, high] bracket of RMS errors) for the scenarios with
+    a fixed force limit and a fixed path."""
+    from .common import acts_on
+    from .evaluate import evaluate
+    from .limits import scenario_limit
+    from .mpc import MPCPolicy
+
+    path = out / "baselines.json"
+    ev = spec["evaluation"]
+    cached = json.loads(path.read_text()) if path.is_file() else {}
+    if cached.get("evaluation") == ev and cached.get("scenarios") == list(spec["scenarios"]):
+        return cached["scores"]
+    scores: dict[str, dict[str, Any]] = {"mpc": {}, "limit": {}}
+    mpc_scen = [s for s in spec["scenarios"] if acts_on(MPCPolicy, load_scenario(s))]
+    if mpc_scen:
+        with tempfile.TemporaryDirectory() as tmp:
+            rows = evaluate(mpc_scen, ["mpc"], ev["episodes"], ev["seed"], Path(tmp), progress=False)
+        scores["mpc"] = {r["scenario"]: r["metrics"][PRIMARY]["mean"] for r in rows}
+    for scen in spec["scenarios"]:
+        kw = load_scenario(scen)
+        fixed = not (kw.get("randomize_trajectory") or kw.get("randomize_plant"))
+        if kw.get("force_limit") is not None and fixed and acts_on(MPCPolicy, kw):
+            lim = scenario_limit(scen)["linear"]
+            scores["limit"][scen] = sorted([lim["high"]["rms_x2_error_mm"], lim["low"]["rms_x2_error_mm"]])
+    atomic_write_text(
+        path,
+        json.dumps({"evaluation": ev, "scenarios": list(spec["scenarios"]), "scores": scores}, indent=2)
+        + "\n",
+    )
+    return scores
+
+
 def write_summary(spec: dict[str, Any], trials: list[dict[str, Any]], out: Path) -> dict[str, Any] | None:
     from .aggregate import plot_profiles, summarize_trials, summary_markdown
 
@@ -589,6 +624,7 @@ def write_summary(spec: dict[str, Any], trials: list[dict[str, Any]], out: Path)
     boot = spec["bootstrap"]
     summary = summarize_trials(trials, ref, reps=boot["reps"], seed=boot["seed"])
     summary["sweep"] = spec["name"]
+    summary["baselines"] = baseline_scores(spec, out)
     summary["timing"] = (
         json.loads((out / "timing.json").read_text()) if (out / "timing.json").is_file() else []
     )
