@@ -179,6 +179,29 @@ def test_summary_selects_by_validation_and_normalises_by_the_controller():
         iqm_with_ci({"x": np.array([[1.0], [np.nan]])})
 
 
+def test_summary_lists_mpc_and_the_physical_limit_as_rows_of_their_scenario():
+    pytest.importorskip("rliable")
+    from baselines.aggregate import summary_markdown
+
+    trials = [
+        {"scenario": sc, "algo": "ppo", "seed": k, "metrics": {PRIMARY: v}, "best_validation_score": v}
+        for sc in ("a", "b")
+        for k, v in enumerate((1.0, 2.0))
+    ]
+    summ = summarize_trials(trials, {"a": 4.0, "b": 8.0}, reps=200)
+    summ["baselines"] = {"mpc": {"a": 3.25}, "limit": {"a": [1.5, 2.5], "b": [0.75, 0.75]}}
+    lines = summary_markdown(summ, "t").splitlines()
+    rows = [ln for ln in lines if ln.startswith("| a |") or ln.startswith("| b |")]
+    assert [r.split(" | ")[1] for r in rows] == [
+        "ppo",
+        "MPC (baseline)",
+        "physical limit (open-loop optimum)",
+        "ppo",
+        "physical limit (open-loop optimum)",
+    ]
+    assert "| 3.25 |" in rows[1] and "| 1.5 – 2.5 |" in rows[2] and "| 0.75 |" in rows[4]
+
+
 # ---------------------------------------------------------------------------------- real sweeps
 
 
