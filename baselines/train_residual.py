@@ -86,6 +86,8 @@ _RUN_KEYS = {
     "checkpoint_freq",
     "env_kwargs",
     "validation",
+    "reward",
+    "reward_scale",
 }
 #: The zoo's action noise (off-policy algorithms): turned into SB3's ``action_noise`` object.
 _NOISE_KEYS = {"noise_type", "noise_std"}
@@ -130,7 +132,9 @@ _SB3_KEYS = {
     | _NOISE_KEYS,
 }
 #: The extras of the ``ctc_gym`` block (``scenarios`` aside).
-_EXTRA_KEYS = {"eval_freq", "eval_episodes", "checkpoint_freq", "validation"}
+_EXTRA_KEYS = {"eval_freq", "eval_episodes", "checkpoint_freq", "validation", "reward", "reward_scale"}
+#: Training rewards: the environment's, or the log tracking reward (:class:`LogTrackingReward`).
+_REWARDS = ("env", "log_tracking")
 #: Validation scores: the primary metric itself, or its ratio to the controller's on the same
 #: episode (mean over the episodes; 1 = as good as the controller), for randomised scenarios where
 #: episodes differ by orders of magnitude in difficulty.
@@ -258,6 +262,8 @@ _CHECKS: dict[str, Callable[[Any], str | None]] = {
     "eval_episodes": _int(1, 1000),
     "checkpoint_freq": _int(1),
     "validation": lambda v: None if v in _VALIDATIONS else f"one of {', '.join(_VALIDATIONS)}",
+    "reward": lambda v: None if v in _REWARDS else f"one of {', '.join(_REWARDS)}",
+    "reward_scale": _real(1e-6, 1.0),
     "env_kwargs": _mapping,
     "policy_kwargs": _mapping,
     "n_steps": _int(1),
@@ -407,7 +413,12 @@ class _Trainer:
 
         venv = NativeVecEnv(int(self.hp.get("n_envs", 1)), residual=True, **self.env_kwargs)
         venv.seed(1000 * seed)
-        return VecMonitor(venv)
+        venv = VecMonitor(venv)  # episode returns of the environment's own reward
+        if self.hp.get("reward", "env") == "log_tracking":
+            from ctc_gym.sb3 import LogTrackingReward
+
+            venv = LogTrackingReward(venv, float(self.hp.get("reward_scale", 5e-4)))
+        return venv
 
     def action_noise(self, n_actions: int = 1):
         """The zoo's ``noise_type``/``noise_std`` as an SB3 action-noise object (or None)."""

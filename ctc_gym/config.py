@@ -375,8 +375,16 @@ class Config:
         return cls(**self.model)
 
     def build_controller(self, model: NatCoordModel | None = None) -> ComputedTorqueController:
-        """The computed-torque controller on the (nominal) ``model``."""
+        """The computed-torque controller on the (nominal) ``model``: closed-form servo
+        constraints, or their general form where the system's outputs are not coordinates."""
         model = model or self.build_model()
+        system = REGISTRY[self.system]
+        if system.servo is not None:
+            from .servo import GeneralServoController
+
+            return GeneralServoController(
+                model, system.servo, servo_level=system.servo_level, **self.controller
+            )
         return ComputedTorqueController(model, **self.controller)
 
     def build_plant(self, model: NatCoordModel | None = None) -> Plant:

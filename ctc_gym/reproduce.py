@@ -87,12 +87,14 @@ def simulate(config: Config, epsilon_reference: bool = False) -> CaseResult:
     sim_time = time.perf_counter() - t_start
 
     names = model.coordinate_names
+    outputs = list(_output_names(config))
+    h_out = np.asarray(model.output(q)).reshape(N, l)  # the outputs h(q) along the run
     ulabels = input_labels(model)
     ref_force = np.asarray(ref.force).reshape(N, l)
     ref_lam = np.asarray(ref.lam).reshape(N, m)
     cols: dict[str, np.ndarray] = {"t": t}
-    for i, c in enumerate(model.controlled):
-        cols[f"{names[c]}d"] = desired[0, i]
+    for i, name in enumerate(outputs):
+        cols[f"{name}d"] = desired[0, i]
     for j, c in enumerate(names):
         cols[f"{c}an"] = ref.q[:, j]
     for key, val in model.derived(ref.q).items():
@@ -123,11 +125,14 @@ def simulate(config: Config, epsilon_reference: bool = False) -> CaseResult:
         cols["Fan_eps_filtered"] = eps["force_filtered"]
 
     metrics: dict[str, Any] = {}
-    for i, c in enumerate(model.controlled):
-        err = q[:, c] - desired[0, i]
-        metrics[f"max_abs_{names[c]}_error_m"] = float(np.max(np.abs(err)))
-        metrics[f"rms_{names[c]}_error_m"] = float(np.sqrt(np.mean(err**2)))
-        metrics[f"final_abs_{names[c]}_error_m"] = float(abs(err[-1]))
+    for i, name in enumerate(outputs):
+        err = h_out[:, i] - desired[0, i]
+        if name not in names:  # an output that is not a coordinate: an angle, wrapped
+            err = np.angle(np.exp(1j * err))
+        unit = "m" if name in names else "rad"
+        metrics[f"max_abs_{name}_error_{unit}"] = float(np.max(np.abs(err)))
+        metrics[f"rms_{name}_error_{unit}"] = float(np.sqrt(np.mean(err**2)))
+        metrics[f"final_abs_{name}_error_{unit}"] = float(abs(err[-1]))
     for j in model.uncontrolled:
         d = q_des[:, j] - ref.q[:, j]
         metrics[f"max_abs_{names[j]}d_minus_{names[j]}an_m"] = float(np.max(np.abs(d)))
@@ -147,6 +152,13 @@ def simulate(config: Config, epsilon_reference: bool = False) -> CaseResult:
         wall_time_s=float(sim_time),
     )
     return CaseResult(config=config, columns=cols, metrics=metrics)
+
+
+def _output_names(config: Config) -> tuple[str, ...]:
+    """The names of the system's outputs (its controlled coordinates, or its general servo's)."""
+    from .models import REGISTRY
+
+    return tuple(q.name for q in REGISTRY[config.system].outputs)
 
 
 # ---------------------------------------------------------------------------- output files
@@ -178,6 +190,12 @@ def _metric_label(key: str) -> tuple[str, float, str]:
     m = re.fullmatch(r"rms_(\w+?)_error_m", key)
     if m:
         return f"rms {m[1]} mm", 1e3, ".3f"
+    m = re.fullmatch(r"max_abs_(\w+?)_error_rad", key)
+    if m:
+        return f"max|{m[1]}-{m[1]}d| mrad", 1e3, ".3f"
+    m = re.fullmatch(r"rms_(\w+?)_error_rad", key)
+    if m:
+        return f"rms {m[1]} mrad", 1e3, ".3f"
     m = re.fullmatch(r"max_abs_(\w+?)d_minus_\w+?an_m", key)
     if m:
         return f"max|{m[1]}d-{m[1]}an| mm", 1e3, ".3f"
@@ -188,8 +206,8 @@ def _metric_label(key: str) -> tuple[str, float, str]:
 
 
 def _headline_keys(metrics: dict[str, Any]) -> list[str]:
-    ctrl = [k for k in metrics if k.startswith("max_abs_") and k.endswith("_error_m")]
-    rms = [k for k in metrics if k.startswith("rms_") and k.endswith("_error_m")]
+    ctrl = [k for k in metrics if k.startswith("max_abs_") and k.endswith(("_error_m", "_error_rad"))]
+    rms = [k for k in metrics if k.startswith("rms_") and k.endswith(("_error_m", "_error_rad"))]
     unc = [k for k in metrics if k.endswith("an_m") and "d_minus_" in k]
     frc = [k for k in metrics if k.endswith("an_N") and "_minus_" in k]
     return ctrl + rms + unc + frc

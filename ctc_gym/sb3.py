@@ -19,7 +19,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.wrappers import OrderEnforcing
 from stable_baselines3.common.monitor import Monitor
-from stable_baselines3.common.vec_env.base_vec_env import VecEnv
+from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvWrapper
 
 from .envs.vector import NatCoordVectorEnv
 from .models.base import REGISTRY
@@ -188,3 +188,36 @@ class NativeVecEnv(VecEnv):
         if isinstance(indices, int):
             return [indices]
         return list(indices)
+
+
+class LogTrackingReward(VecEnvWrapper):
+    """Train on r = −Σᵢ log(1 + (eᵢ/s)²) + reward_effort instead of the environment's reward, with
+    eᵢ the true output errors of each step's ``info`` (``<output>_error`` [m]) and s =
+    ``scale`` [m].
+
+    Why: with plants, force limits and delays drawn per episode (``randomize_plant``), the
+    quadratic tracking reward of a saturated episode (errors of centimetres) is 10⁴ times that of
+    an unsaturated one (tenths of a millimetre): an agent then learns the saturated episodes only
+    and is free to do harm in the others. The logarithm weighs a relative improvement alike at
+    every scale. Wrap the training env only; validation and evaluation keep the env's reward.
+    """
+
+    def __init__(self, venv: VecEnv, scale: float = 5e-4) -> None:
+        if not (isinstance(scale, (int, float)) and 1e-6 <= scale <= 1.0):
+            raise ValueError(f"scale must be in [1e-06, 1] m; got {scale!r}")
+        super().__init__(venv)
+        self.scale = float(scale)
+        self._keys: list[str] | None = None
+
+    def reset(self) -> np.ndarray:
+        return self.venv.reset()
+
+    def step_wait(self):
+        obs, rew, done, infos = self.venv.step_wait()
+        if self._keys is None:
+            self._keys = [k for k in infos[0] if k.endswith("_error")]
+        rew = np.array(rew, dtype=np.float32)
+        for i, info in enumerate(infos):
+            errs = np.array([info[k] for k in self._keys], dtype=np.float64) / self.scale
+            rew[i] = -float(np.sum(np.log1p(errs * errs))) + float(info["reward_effort"])
+        return obs, rew, done, infos

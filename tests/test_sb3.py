@@ -200,3 +200,19 @@ def test_sb3_collects_episode_returns_from_the_bare_adapter():
         np.random.set_state(state)
     assert len(model.ep_info_buffer) == 2  # 128 steps of 2 envs: one 100-step episode each
     assert all(info["l"] == 100 for info in model.ep_info_buffer)
+
+
+def test_log_tracking_reward_replaces_the_reward_by_the_log_of_the_errors():
+    from ctc_gym.sb3 import LogTrackingReward, NativeVecEnv
+
+    venv = LogTrackingReward(NativeVecEnv(2, residual=True, force_limit=0.3554), scale=1e-3)
+    venv.seed(0)
+    venv.reset()
+    for _ in range(300):
+        _, rew, _, infos = venv.step(np.full((2, 1), 0.3, dtype=np.float32))
+    for r, info in zip(rew, infos):
+        e = info["x2_error"] / 1e-3
+        assert r == pytest.approx(-np.log1p(e * e) + info["reward_effort"], rel=1e-6)
+        assert abs(info["x2_error"]) > 1e-3  # saturated: the log is far from the quadratic
+    with pytest.raises(ValueError, match="scale"):
+        LogTrackingReward(NativeVecEnv(1), scale=0.0)

@@ -36,6 +36,12 @@ ctc_gym:
     hard: {env_kwargs: {residual_scale: 3.0}}
     paper: {env_kwargs: {residual_scale: 0.2}}
     random_moves: {env_kwargs: {residual_scale: 0.2}}
-    # The generalist: plants, limits, delays, noise and moves drawn per episode. Scored relative
-    # to the controller on 8 validation episodes (their difficulty spans orders of magnitude).
-    randomized: {env_kwargs: {residual_scale: 0.5}, eval_episodes: 8, validation: relative}
+    # The generalist: plants, limits, delays, noise and moves drawn per episode, whose errors span
+    # four orders of magnitude: trained on the log tracking reward (0.5 mm scale), validated
+    # relative to the controller on 8 episodes.
+    randomized:
+      env_kwargs: {residual_scale: 0.5}
+      eval_episodes: 8
+      validation: relative
+      reward: log_tracking
+      reward_scale: 5.0e-4

@@ -354,6 +354,11 @@ class System:
         scene: ``scene(q, desired, applied) -> RenderScene`` for drawing (q (n,) [m], desired (l,)
             output values, applied (l,) inputs); None: the system is not drawn.
         param_units: the unit of each model parameter (``model.param_names`` order).
+        servo: the servo outputs h(q) in their general form (a
+            :class:`ctc_gym.servo.ServoKernels`) when the outputs are not coordinates (then the
+            model's ``controlled`` is empty); None: the outputs are the controlled coordinates.
+        servo_level: how the general controller imposes them (``"position"`` or
+            ``"velocity+acceleration"``, see :mod:`ctc_gym.servo`).
     """
 
     name: str
@@ -370,12 +375,18 @@ class System:
     history: tuple[str, ...] = ()
     scene: Callable[[np.ndarray, np.ndarray, np.ndarray], RenderScene] | None = None
     param_units: tuple[str, ...] = ()
+    servo: Any = None
+    servo_level: str = "velocity+acceleration"
 
     def __post_init__(self) -> None:
         m = self.model
         controlled = tuple(m.coordinate_names[c] for c in m.controlled)
-        if tuple(q.name for q in self.outputs) != controlled:
+        if self.servo is None and tuple(q.name for q in self.outputs) != controlled:
             raise ValueError(f"{self.name}: outputs must be the controlled coordinates {controlled}")
+        if self.servo is not None and (controlled or len(self.outputs) != len(m.input_names)):
+            raise ValueError(
+                f"{self.name}: a general servo needs no controlled coordinates and one output per input"
+            )
         if tuple(q.name for q in self.derived) != tuple(m.derived_names):
             raise ValueError(f"{self.name}: derived must declare {tuple(m.derived_names)}")
         if self.param_units and len(self.param_units) != len(m.param_names):
