@@ -1,7 +1,10 @@
 """Throughput of the core, with Gymnasium's CartPole-v1 step measured in the same run as yardstick.
 
-Run: ``python -m benchmarks.run`` (add ``--quick`` for fewer repetitions). Prints Markdown
-tables of medians; the numbers in the README come from this command. The environment table
+Run: ``python -m benchmarks.run`` (add ``--quick`` for fewer repetitions, ``--first-use`` for the
+cold/warm first-use table of :mod:`benchmarks.first_use`, ``--source DIR`` to measure another
+checkout — e.g. the previous commit exported to a folder — in the same run, alternating with this
+one, for a before/after table). Prints Markdown tables of medians; the numbers in the README come
+from this command. The environment table
 measures each of our environments and its Gymnasium yardstick in alternation, round by round,
 and judges the targets on the median of the per-round ratios (their range is printed too).
 """
@@ -158,18 +161,93 @@ def env_table(quick: bool) -> list[str]:
         "|---|---|---|---|---|",
         f"| CartPole-v1 via gymnasium.make, env.step (yardstick) | {us(med(single['yard']))} | 1.0 | — | |",
         f"| CartPoleNatCoord-v1 via gymnasium.make, env.step | {us(med(single['plain']))} | "
-        f"{spread(r_plain, '.1f')}× | — | |",
+        f"{spread(r_plain, '.2f')}× | — | |",
         f"| CartPoleNatCoordResidual-v1 via gymnasium.make, env.step | {us(med(single['resid']))} | "
-        f"{spread(r_resid, '.1f')}× | ≤ 3× | {'yes' if med(r_resid) <= 3 else 'NO'} |",
+        f"{spread(r_resid, '.2f')}× | ≤ 1.5× | {'yes' if med(r_resid) <= 1.5 else 'NO'} |",
         f"| CartPoleVectorEnv, N = {n} (yardstick) | {mps(med(vec['yard']))} env-steps | 1.0 | — | |",
         f"| CartPoleNatCoordVectorEnv (plain), N = {n} | {mps(med(vec['plain']))} env-steps | "
         f"{spread(v_plain, '.3f')} | ≥ 0.1 | {'yes' if med(v_plain) >= 0.1 else 'NO'} |",
         f"| CartPoleNatCoordVectorEnv (residual, controller in the loop), N = {n} | "
-        f"{mps(med(vec['resid']))} env-steps | {spread(v_resid, '.3f')} | ≥ 0.1 | "
-        f"{'yes' if med(v_resid) >= 0.1 else 'NO'} |",
+        f"{mps(med(vec['resid']))} env-steps | {spread(v_resid, '.3f')} | ≥ 0.25 | "
+        f"{'yes' if med(v_resid) >= 0.25 else 'NO'} |",
         f"| reset with a new randomised trajectory (reference solve included) | "
         f"{reset * 1e3:.1f} ms | — | ≤ 50 ms | {'yes' if reset <= 0.05 else 'NO'} |",
     ]
+    return rows
+
+
+_CHILD_BENCH = r"""
+import json, sys, time, statistics
+import numpy as np, gymnasium as gym
+sys.path.insert(0, sys.argv[1])
+import ctc_gym
+from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
+from ctc_gym.envs.vector import CartPoleNatCoordVectorEnv
+calls, vsteps = int(sys.argv[2]), int(sys.argv[3])
+env = gym.make("ctc_gym:CartPoleNatCoordResidual-v1"); env.reset(seed=0)
+yard = gym.make("CartPole-v1"); yard.reset(seed=0)
+a0 = np.zeros(1, np.float32)
+def single():
+    for _ in range(calls):
+        _, _, te, tr, _ = env.step(a0)
+        if te or tr: env.reset()
+def yardstick():
+    for k in range(calls):
+        _, _, te, tr, _ = yard.step(k & 1)
+        if te or tr: yard.reset()
+venv = CartPoleNatCoordVectorEnv(num_envs=1024, residual=True); venv.reset(seed=0)
+vyard = CartPoleVectorEnv(num_envs=1024); vyard.reset(seed=0)
+za = np.zeros((1024, 1), np.float32); ya = np.zeros(1024, np.int64)
+def vec():
+    for _ in range(vsteps): venv.step(za)
+def vy():
+    for _ in range(vsteps * 8): vyard.step(ya)
+out = {}
+runs = (("single", single, calls), ("yard", yardstick, calls),
+        ("vec", vec, vsteps), ("vyard", vy, vsteps * 8))
+for name, fn, n in runs:
+    fn(); t0 = time.perf_counter(); fn(); out[name] = (time.perf_counter() - t0) / n
+print(json.dumps(out))
+"""
+
+
+def compare_table(other: str, quick: bool) -> list[str]:
+    """This checkout against ``other`` (a folder holding another version of the package): each
+    round runs one fresh process per checkout, in alternation, timing the residual env step and
+    CartPole-v1's, and the residual vector env (N = 1024) and CartPoleVectorEnv, in that process;
+    the ratios are taken within the process."""
+    import json
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    here = str(Path(__file__).resolve().parents[1])
+    calls, vsteps, rounds = (500, 10, 3) if quick else (2000, 30, 7)
+    res: dict[str, list[dict[str, float]]] = {"before": [], "after": []}
+    for _ in range(rounds):
+        for label, src in (("before", other), ("after", here)):
+            out = subprocess.run(
+                [sys.executable, "-c", _CHILD_BENCH, src, str(calls), str(vsteps)],
+                capture_output=True,
+                text=True,
+                check=True,
+            )
+            res[label].append(json.loads(out.stdout.strip().splitlines()[-1]))
+    med = statistics.median
+    rows = [
+        "| before/after (fresh process per round) | residual env step | × CartPole-v1 (range) "
+        "| residual vector N=1024 | ÷ CartPoleVectorEnv rate (range) |",
+        "|---|---|---|---|---|",
+    ]
+    for label in ("before", "after"):
+        rs = res[label]
+        r1 = sorted(r["single"] / r["yard"] for r in rs)
+        r2 = sorted(r["vyard"] / r["vec"] for r in rs)
+        rows.append(
+            f"| {label} | {med(r['single'] for r in rs) * 1e6:.1f} µs | "
+            f"{med(r1):.2f}× ({r1[0]:.2f}–{r1[-1]:.2f}) | "
+            f"{1024 / med(r['vec'] for r in rs) / 1e6:.2f} M/s | {med(r2):.3f} ({r2[0]:.3f}–{r2[-1]:.3f}) |"
+        )
     return rows
 
 
@@ -177,7 +255,17 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--quick", action="store_true", help="fewer repetitions")
     parser.add_argument("--only", choices=["core", "envs"], help="run one of the two tables")
+    parser.add_argument("--first-use", action="store_true", help="also the first-use table")
+    parser.add_argument("--source", help="another checkout, measured in alternation (env table)")
     args = parser.parse_args(argv)
+    if args.first_use:
+        from benchmarks import first_use
+
+        first_use.main(["--kernels"] + (["--source", args.source] if args.source else []))
+        print()
+    if args.source:
+        print("\n".join(compare_table(args.source, args.quick)))
+        print()
     if args.only != "core":
         print("\n".join(env_table(args.quick)))
         print()

@@ -130,25 +130,19 @@ def accel_into(
         qdd[i] = minv_f[i] - qdd[i]
 
 
-def step(q, v, u, umax, applied, p, minv, alpha, beta, dt, nsub, ws, wm, iws):
-    """Clip u to ±umax into ``applied``, then advance (q, v) in place by ``nsub`` RK4 steps of
-    ``dt / nsub`` with ``applied`` held constant (zero-order hold). Returns whether u was clipped.
+def step(q, v, u, ulo, uhi, applied, p, minv, alpha, beta, dt, nsub, ws, wm, iws):
+    """Clip u to [ulo, uhi] (each (l,) [N], ±inf where unbounded) into ``applied``, then advance
+    (q, v) in place by ``nsub`` RK4 steps of ``dt / nsub`` with ``applied`` held constant
+    (zero-order hold). Returns whether u was clipped.
 
     ``ws``, ``wm``: float scratch of the shapes :func:`workspace_shapes` gives; ``iws``: int (m,).
     """
     n = N
     m = M
     l = L  # noqa: E741
-    q2, o = take(ws, 0, n)
-    v2, o = take(ws, o, n)
-    q3, o = take(ws, o, n)
-    v3, o = take(ws, o, n)
-    q4, o = take(ws, o, n)
-    v4, o = take(ws, o, n)
-    a1, o = take(ws, o, n)
-    a2, o = take(ws, o, n)
-    a3, o = take(ws, o, n)
-    a4, o = take(ws, o, n)
+    # ws[0:3n]: stage positions 2..4, ws[3n:6n]: stage velocities 2..4, ws[6n:10n]: the four
+    # stage accelerations (1-D slices: free in numba, where a reshape costs a helper call).
+    o = 10 * n
     lam, o = take(ws, o, m)
     force, o = take(ws, o, n)
     minv_f, o = take(ws, o, n)
@@ -161,119 +155,65 @@ def step(q, v, u, umax, applied, p, minv, alpha, beta, dt, nsub, ws, wm, iws):
     schur, s = take2(wm, s, m, m)
     saturated = False
     for j in range(l):
-        a = min(max(u[j], -umax[j]), umax[j])
+        a = min(max(u[j], ulo[j]), uhi[j])
         saturated = saturated or a != u[j]
         applied[j] = a
     hs = dt / nsub
     for _ in range(nsub):
-        accel_into(
-            q,
-            v,
-            applied,
-            p,
-            minv,
-            alpha,
-            beta,
-            force,
-            minv_f,
-            rhs,
-            t1,
-            t2,
-            hm,
-            jac,
-            minv_jt,
-            schur,
-            iws,
-            a1,
-            lam,
-        )
+        # Classical RK4 as a loop over its stages: one inlined copy of accel_into instead of four
+        # (a quarter of the code to compile), the same operations in the same order.
+        qk = q
+        vk = v
+        for k in range(4):
+            if k > 0:
+                qk = ws[(k - 1) * n : k * n]
+                vk = ws[(k + 2) * n : (k + 3) * n]
+            ak = ws[(6 + k) * n : (7 + k) * n]
+            accel_into(
+                qk,
+                vk,
+                applied,
+                p,
+                minv,
+                alpha,
+                beta,
+                force,
+                minv_f,
+                rhs,
+                t1,
+                t2,
+                hm,
+                jac,
+                minv_jt,
+                schur,
+                iws,
+                ak,
+                lam,
+            )
+            if k < 3:
+                # the next stage at t + c h: c = 1/2, 1/2, 1 (c h = 0.5 * hs as before, 1.0 * hs = hs)
+                c = 0.5 if k < 2 else 1.0
+                qn = ws[k * n : (k + 1) * n]
+                vn = ws[(k + 3) * n : (k + 4) * n]
+                for i in range(n):
+                    qn[i] = q[i] + c * hs * vk[i]
+                    vn[i] = v[i] + c * hs * ak[i]
         for i in range(n):
-            q2[i] = q[i] + 0.5 * hs * v[i]
-            v2[i] = v[i] + 0.5 * hs * a1[i]
-        accel_into(
-            q2,
-            v2,
-            applied,
-            p,
-            minv,
-            alpha,
-            beta,
-            force,
-            minv_f,
-            rhs,
-            t1,
-            t2,
-            hm,
-            jac,
-            minv_jt,
-            schur,
-            iws,
-            a2,
-            lam,
-        )
-        for i in range(n):
-            q3[i] = q[i] + 0.5 * hs * v2[i]
-            v3[i] = v[i] + 0.5 * hs * a2[i]
-        accel_into(
-            q3,
-            v3,
-            applied,
-            p,
-            minv,
-            alpha,
-            beta,
-            force,
-            minv_f,
-            rhs,
-            t1,
-            t2,
-            hm,
-            jac,
-            minv_jt,
-            schur,
-            iws,
-            a3,
-            lam,
-        )
-        for i in range(n):
-            q4[i] = q[i] + hs * v3[i]
-            v4[i] = v[i] + hs * a3[i]
-        accel_into(
-            q4,
-            v4,
-            applied,
-            p,
-            minv,
-            alpha,
-            beta,
-            force,
-            minv_f,
-            rhs,
-            t1,
-            t2,
-            hm,
-            jac,
-            minv_jt,
-            schur,
-            iws,
-            a4,
-            lam,
-        )
-        for i in range(n):
-            q[i] += hs / 6.0 * (v[i] + 2.0 * v2[i] + 2.0 * v3[i] + v4[i])
-            v[i] += hs / 6.0 * (a1[i] + 2.0 * a2[i] + 2.0 * a3[i] + a4[i])
+            q[i] += hs / 6.0 * (v[i] + 2.0 * ws[3 * n + i] + 2.0 * ws[4 * n + i] + ws[5 * n + i])
+            v[i] += hs / 6.0 * (ws[6 * n + i] + 2.0 * ws[7 * n + i] + 2.0 * ws[8 * n + i] + ws[9 * n + i])
     return saturated
 
 
-def step_batch(qs, vs, us, umax, applied, saturated, ps, minvs, alpha, beta, dt, nsub, wss, wms, iwss):
-    """:func:`step` over a batch: qs, vs (B, n); us, applied (B, l); umax (l,); saturated (B,)
+def step_batch(qs, vs, us, ulo, uhi, applied, saturated, ps, minvs, alpha, beta, dt, nsub, wss, wms, iwss):
+    """:func:`step` over a batch: qs, vs (B, n); us, ulo, uhi, applied (B, l); saturated (B,)
     bool out; ps (B, P); minvs (B, n, n); scratch wss, wms, iwss with a leading batch axis."""
     for b in prange(qs.shape[0]):
         saturated[b] = step(
             qs[b],
             vs[b],
             us[b],
-            umax,
+            ulo[b],
+            uhi[b],
             applied[b],
             ps[b],
             minvs[b],
@@ -381,6 +321,25 @@ def check_force_limit(
     return np.array([np.inf if v is None else one(f"{name}[{i}]", v) for i, v in enumerate(force_limit)])
 
 
+def _bound(value: float | list | np.ndarray | None, l: int, name: str, default: float) -> np.ndarray:  # noqa: E741
+    """A one-sided force bound as an (l,) array: ``default`` (±inf) where None, else finite."""
+    if value is None:
+        return np.full(l, default)
+    arr = np.array(value, dtype=object).reshape(-1)
+    if arr.size == 1 and l != 1:
+        arr = np.repeat(arr, l)
+    if arr.size != l:
+        raise ValueError(f"{name} must be null, a number or a list of {l} numbers; got {short_repr(value)}")
+    out = np.full(l, default)
+    for i, x in enumerate(arr):
+        if x is not None:
+            f = float(x)
+            if not np.isfinite(f):
+                raise ValueError(f"{name}[{i}] must be finite or null; got {x!r}")
+            out[i] = f
+    return out
+
+
 class Plant:
     """Fixed-step simulation of a natural-coordinate model under a zero-order-hold input.
 
@@ -391,6 +350,10 @@ class Plant:
         alpha, beta: Baumgarte parameters [1/s], >= 0 (paper: 5 and 5).
         force_limit: saturation |u_i| <= F_max,i [N]; ``None`` for unbounded (paper Fig. 3).
         substeps: RK4 steps per control period, >= 1.
+        force_lower, force_upper: optional asymmetric bounds u_i >= lower_i, u_i <= upper_i [N]
+            (a number for every input or one per input; ``None``: no bound of that side). They
+            act together with ``force_limit``: the input is clipped to
+            [max(−F_max, lower), min(F_max, upper)] (:attr:`force_bounds`).
 
     The state is ``q`` (n,) [m] and ``qdot`` (n,) [m/s], read through the properties (copies).
     """
@@ -403,6 +366,8 @@ class Plant:
         beta: float = 5.0,  # [1/s]
         force_limit: float | list | None = None,  # [N]
         substeps: int = 2,
+        force_lower: float | list | np.ndarray | None = None,  # [N]
+        force_upper: float | list | np.ndarray | None = None,  # [N]
     ) -> None:
         self.model = model
         self.h = positive("controller.h", h)
@@ -410,6 +375,15 @@ class Plant:
         self.beta = non_negative("plant.beta", beta)
         self.force_limit = check_force_limit(force_limit, model.l, "plant.force_limit")
         self.substeps = positive_int("plant.substeps", substeps)
+        lower = _bound(force_lower, model.l, "plant.force_lower", -np.inf)
+        upper = _bound(force_upper, model.l, "plant.force_upper", np.inf)
+        # −F_max exactly when no lower bound is given: clipping to [−F_max, F_max] as before.
+        self._ulo = np.maximum(-self.force_limit, lower)
+        self._uhi = np.minimum(self.force_limit, upper)
+        if not np.all(self._ulo <= self._uhi):
+            raise ValueError(
+                f"plant force bounds are empty: lower {self._ulo.tolist()} > upper {self._uhi.tolist()} N"
+            )
         self._k = plant_kernels(model.kernels, model.n, model.m, model.l)
         self._p = np.ascontiguousarray(model.params, dtype=np.float64)
         self._minv = np.ascontiguousarray(model.mass_inv)
@@ -454,9 +428,14 @@ class Plant:
         self._v[:] = v
         return iters
 
+    @property
+    def force_bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """(lower, upper) (l,) each [N]: the interval the input is clipped to (±inf: unbounded)."""
+        return self._ulo.copy(), self._uhi.copy()
+
     def saturate(self, u: np.ndarray) -> tuple[np.ndarray, bool]:
-        """Clip the commanded input to the force limit: (applied (l,), whether it was clipped)."""
-        applied = np.clip(u, -self.force_limit, self.force_limit)
+        """Clip the commanded input to the force bounds: (applied (l,), whether it was clipped)."""
+        applied = np.clip(u, self._ulo, self._uhi)
         return applied, bool(np.any(applied != u))
 
     def step(self, u: np.ndarray | float) -> tuple[np.ndarray, bool]:
@@ -471,7 +450,8 @@ class Plant:
             self._q,
             self._v,
             self._u,
-            self.force_limit,
+            self._ulo,
+            self._uhi,
             self._applied,
             self._p,
             self._minv,

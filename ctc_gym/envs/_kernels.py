@@ -1,10 +1,11 @@
 """Compiled per-step work of the environments: one call per step, for one or for many envs.
 
 Templates specialised per model by :func:`env_kernels` (see ``ctc_gym._jit``): they call the
-plant and controller kernels and never re-type an equation. Every per-environment array has a
-leading batch axis B; the single environment is the batch B = 1 run through :func:`step_one`,
-the vector environment runs :func:`step_batch` over its envs, so both compute exactly the same
-floating-point operations.
+plant and controller kernels and never re-type an equation. Every kernel takes the batch's
+*world* — the eight arrays of :mod:`ctc_gym.envs.state` — and carves its named blocks out of it
+(:func:`~ctc_gym.envs.state.blocks`); the single environment is the batch B = 1 stepped by
+:func:`step_range` over [0, 1), the vector environment by :func:`step_range` or, in parallel
+chunks, :func:`step_chunks`, so both compute exactly the same floating-point operations.
 
 Table rows (``tab[pool, k]``, k = 0 .. N + preview) hold, for control instant t_k: desired
 positions (l), velocities (l), accelerations (l) of the controlled coordinates, the analytical
@@ -22,9 +23,11 @@ from numba import prange
 
 from .. import _linalg
 from .._jit import source_tag, specialize
+from . import state
+from .state import blocks, row
 
 # Bound per model by env_kernels().
-plant_step_f = ctrl_step_f = ctrl_reset_f = residuals_f = derived_f = None
+plant_step_f = ctrl_step_f = residuals_f = derived_f = None
 
 TERM_NONE, TERM_NONFINITE, TERM_CONSTRAINT, TERM_TRACKING, TERM_BOUNDS = 0, 1, 2, 3, 4
 
@@ -40,349 +43,245 @@ SWING_SCALE = 0.05  # [rad]
 
 
 class EnvKernels(NamedTuple):
-    observe_one: Callable
-    step_one: Callable
+    observe: Callable
     step_range: Callable
-    step_batch: Callable
+    step_chunks: Callable
 
 
 _CACHE: dict[tuple, EnvKernels] = {}
 
 
-def env_kernels(model_kernels, plant_k, ctrl_k, cidx: tuple[int, ...], n: int, d: int) -> EnvKernels:
-    """The environment kernels for one model with n coordinates, controlled coordinates ``cidx``
-    and d derived quantities (compiled once per model kind; the sizes are compile-time
-    constants)."""
-    key = (id(model_kernels), id(plant_k), id(ctrl_k), n, d)
+def env_kernels(model_kernels, plant_k, ctrl_k, cidx: tuple[int, ...], n: int, m: int, d: int) -> EnvKernels:
+    """The environment kernels for one model with n coordinates, m constraints, controlled
+    coordinates ``cidx`` and d derived quantities (specialised once per model kind; the sizes
+    are compile-time constants). Each kernel compiles (or loads from numba's cache) at its first
+    call: a single env never compiles the parallel :func:`step_chunks`."""
+    key = (id(model_kernels), id(plant_k), id(ctrl_k), n, m, d)
     if key not in _CACHE:
         bindings = {
             "plant_step_f": plant_k.step,
             "residuals_f": plant_k.residuals,
             "ctrl_step_f": ctrl_k.step,
-            "ctrl_reset_f": ctrl_k.reset,
             "derived_f": model_kernels.derived,
             "CIDX": np.array(cidx, dtype=np.int64),
             "N": n,
             "NL": len(cidx),
+            "NW": n + m,
             "ND": d,
         }
         module = sys.modules[__name__]
         tag = source_tag(
-            module, _linalg, model_kernels.derived, plant_k.step, ctrl_k.step, repr((tuple(cidx), n, d))
+            module,
+            state,
+            _linalg,
+            model_kernels.derived,
+            plant_k.step,
+            ctrl_k.step,
+            repr((tuple(cidx), n, m, d)),
         )
         fns = specialize(
             module,
-            ("observe_one", "step_one", "step_range", "step_batch"),
+            ("observe_one", "step_one", "observe", "step_range", "step_chunks"),
             bindings,
             tag,
-            parallel=("step_batch",),
+            parallel=("step_chunks",),
         )
-        _CACHE[key] = EnvKernels(**fns)
+        _CACHE[key] = EnvKernels(**{f: fns[f] for f in EnvKernels._fields})
     return _CACHE[key]
 
 
 CIDX = np.zeros(0, dtype=np.int64)
-N = NL = ND = 0  # coordinates, controlled coordinates (= inputs), derived quantities
+N = NL = NW = ND = 0  # coordinates, controlled coordinates (= inputs), controller unknowns, derived
 
 
-def observe_one(
-    b,
-    sc,
-    residual,
-    q,
-    v,
-    mq,
-    mv_,
-    noise,
-    use_noise,
-    tab,
-    pidx,
-    kstep,
-    nsteps,
-    preview,
-    w,
-    w_prev,
-    qu_prev,
-    yu_prev,
-    qdes,
-    ydes,
-    stats,
-    cws,
-    cwm,
-    ciws,
-    pn,
-    minvn,
-    kp,
-    kd,
-    h,
-    tol_r,
-    tol_s,
-    maxit,
-    uctc,
-    derived_tmp,
-    obs,
-):
+def observe_one(b, sc, st, pl, ct, tk, ou, sw):
     """Measure env b at its current instant, run the controller there (residual env), write obs.
 
-    ``sc`` selects the scratch slot of the plant/controller workspaces (``pws``, ``cws``, ...):
-    pure temporaries, one slot per chunk of envs stepped together rather than one per env, so
-    that a batch's working set stays in cache. Returns False (and leaves ``obs[b]`` untouched) if
-    the state is not finite.
+    ``sc`` selects the scratch slot: pure temporaries, one slot per chunk of envs stepped together
+    rather than one per env, so that a batch's working set stays in cache. Returns False (and
+    leaves env b's observation untouched) if the state is not finite.
     """
     n = N
     nl = NL
-    k = kstep[b]
-    row = tab[pidx[b], k]
+    k = tk.kstep[b]
+    tab_b = tk.tab[tk.pidx[b]]
+    rw = tab_b[k]
+    q = row(pl.q, b, n)
+    v = row(pl.v, b, n)
     for i in range(n):
-        if not (np.isfinite(q[b, i]) and np.isfinite(v[b, i])):
+        if not (np.isfinite(q[i]) and np.isfinite(v[i])):
             return False
+    mq = row(tk.mq, b, n)
+    mv_ = row(tk.mv, b, n)
     for i in range(n):
-        mq[b, i] = q[b, i]
-        mv_[b, i] = v[b, i]
-        if use_noise:
-            mq[b, i] += noise[b, k, i]
-            mv_[b, i] += noise[b, k, n + i]
-    yc = row[: 3 * nl].reshape((3, nl))
-    if residual:
+        mq[i] = q[i]
+        mv_[i] = v[i]
+        if st.use_noise:
+            mq[i] += tk.noise[b, k, i]
+            mv_[i] += tk.noise[b, k, n + i]
+    yc = rw[: 3 * nl].reshape((3, nl))
+    uctc = row(ct.uctc, b, nl)
+    qdes = row(ct.qdes, b, n)
+    ydes = row(ct.ydes, b, n)
+    if st.residual:
+        w = row(ct.w, b, NW)
         ctrl_step_f(
-            w[b],
-            w_prev[b],
-            qu_prev[b],
-            yu_prev[b],
+            w,
+            row(ct.hist, b, 2 * NW + 1),
+            row(ct.qu_prev, b, n - nl),
+            row(ct.yu_prev, b, n - nl),
             yc,
-            mq[b],
-            mv_[b],
-            pn,
-            minvn,
-            kp,
-            kd,
-            h,
-            tol_r,
-            tol_s,
-            maxit,
+            mq,
+            mv_,
+            st.pn,
+            st.minvn,
+            st.kp,
+            st.kd,
+            st.h,
+            st.tol_r,
+            st.tol_s,
+            st.maxit,
             False,
-            qdes[b],
-            ydes[b],
-            stats[b],
-            cws[sc],
-            cwm[sc],
-            ciws[sc],
+            qdes,
+            ydes,
+            row(ct.stats, b, 5),
+            row(sw.cws, sc, sw.kc),
+            sw.wm[sc, 1],
+            row(sw.ciws, sc, sw.kci),
         )
         for j in range(nl):
-            uctc[b, j] = w[b, n - nl + j]
+            uctc[j] = w[n - nl + j]
     o = 0
-    ob = obs[b]
+    ob = row(ou.obs, b, ou.no)
     for i in range(n):
-        ob[o] = mq[b, i]
+        ob[o] = mq[i]
         o += 1
     for i in range(n):
-        ob[o] = mv_[b, i]
+        ob[o] = mv_[i]
         o += 1
     for j in range(3 * nl):
-        ob[o] = row[j]
+        ob[o] = rw[j]
         o += 1
     for j in range(nl):
-        ob[o] = mq[b, CIDX[j]] - row[j]
+        ob[o] = mq[CIDX[j]] - rw[j]
         o += 1
     for j in range(nl):
-        ob[o] = mv_[b, CIDX[j]] - row[nl + j]
+        ob[o] = mv_[CIDX[j]] - rw[nl + j]
         o += 1
-    derived_f(mq[b], pn, derived_tmp[b])
+    der = row(ou.derived, b, ND)
+    derived_f(mq, st.pn, der)
     for j in range(ND):
-        ob[o] = derived_tmp[b, j]
+        ob[o] = der[j]
         o += 1
-    ob[o] = k / nsteps
+    ob[o] = k / st.nsteps
     o += 1
-    for s in range(preview.shape[0]):
-        prow = tab[pidx[b], k + preview[s]]
+    for s in range(st.preview.shape[0]):
+        prow = tab_b[k + st.preview[s]]
         for j in range(nl):
-            ob[o] = prow[j] - row[j]
+            ob[o] = prow[j] - rw[j]
             o += 1
-    if residual:
+    if st.residual:
         for j in range(nl):
-            ob[o] = uctc[b, j]
+            ob[o] = uctc[j]
             o += 1
         for i in range(n):
-            ob[o] = qdes[b, i]
+            ob[o] = qdes[i]
             o += 1
         for i in range(n):
-            ob[o] = ydes[b, i]
+            ob[o] = ydes[i]
             o += 1
     return True
 
 
-def step_one(
-    b,
-    sc,
-    act,
-    residual,
-    rscale,
-    fscale,
-    umax,
-    q,
-    v,
-    pp,
-    minvp,
-    alpha,
-    beta,
-    h,
-    nsub,
-    pws,
-    pwm,
-    piws,
-    cmdbuf,
-    applied,
-    sat,
-    dbuf,
-    dpos,
-    mq,
-    mv_,
-    noise,
-    use_noise,
-    tab,
-    pidx,
-    kstep,
-    nsteps,
-    preview,
-    w,
-    w_prev,
-    qu_prev,
-    yu_prev,
-    qdes,
-    ydes,
-    stats,
-    cws,
-    cwm,
-    ciws,
-    pn,
-    minvn,
-    kp,
-    kd,
-    tol_r,
-    tol_s,
-    maxit,
-    uctc,
-    derived_tmp,
-    obs,
-    weights,
-    rew,
-    cres,
-    term,
-    max_err,
-    max_res,
-    ndelay,
-    nref,
-):
+def step_one(b, sc, st, pl, ct, ac, tk, ou, sw):
     """Apply the (validated, clipped) action of env b over [t_k, t_k + h] and observe at t_k+1.
 
     Writes applied force, saturation flag, reward terms (tracking, swing, effort), constraint
-    residual and termination code for env b.
+    residual and termination code for env b. The force is clipped to env b's bounds
+    [ulo_b, uhi_b].
     """
     n = N
     nl = NL
     nd = ND
-    cmd = cmdbuf[b]  # commanded force; after the delay line, the one held now
+    cmd = row(ac.cmd, b, nl)  # commanded force; after the delay line, the one held now
+    act = row(ac.act, b, nl)
+    uctc = row(ct.uctc, b, nl)
     for j in range(nl):
-        if residual:
-            cmd[j] = uctc[b, j] + rscale * act[b, j]
+        if st.residual:
+            cmd[j] = uctc[j] + st.rscale * act[j]
         else:
-            cmd[j] = fscale * act[b, j]
-    nd_b = ndelay[b]
+            cmd[j] = st.fscale * act[j]
+    nd_b = ac.ndelay[b]
     if nd_b > 0:  # ring buffer of the last ndelay commands; the oldest is applied now
-        p0 = dpos[b]
+        p0 = ac.dpos[b]
+        dbuf = row(ac.dbuf, b, ac.dmax)
         for j in range(nl):
-            tmp = dbuf[b, p0, j]
-            dbuf[b, p0, j] = cmd[j]
+            tmp = dbuf[p0 * nl + j]
+            dbuf[p0 * nl + j] = cmd[j]
             cmd[j] = tmp
-        dpos[b] = (p0 + 1) % nd_b
-    sat[b] = plant_step_f(
-        q[b],
-        v[b],
-        cmd,
-        umax[b],
-        applied[b],
-        pp[b],
-        minvp[b],
-        alpha,
-        beta,
-        h,
-        nsub,
-        pws[sc],
-        pwm[sc],
-        piws[sc],
-    )
-    kstep[b] += 1
-    pos_res, vel_res = residuals_f(q[b], v[b], pp[b], pws[sc], pwm[sc], piws[sc])
-    cres[b] = pos_res
-    finite = observe_one(
-        b,
-        sc,
-        residual,
+        ac.dpos[b] = (p0 + 1) % nd_b
+    q = row(pl.q, b, n)
+    v = row(pl.v, b, n)
+    p = row(pl.p, b, pl.np_)
+    applied = row(ac.applied, b, nl)
+    pws = row(sw.pws, sc, sw.kp)
+    pwm = sw.wm[sc, 0]
+    piws = row(sw.piws, sc, sw.kpi)
+    ac.sat[b] = plant_step_f(
         q,
         v,
-        mq,
-        mv_,
-        noise,
-        use_noise,
-        tab,
-        pidx,
-        kstep,
-        nsteps,
-        preview,
-        w,
-        w_prev,
-        qu_prev,
-        yu_prev,
-        qdes,
-        ydes,
-        stats,
-        cws,
-        cwm,
-        ciws,
-        pn,
-        minvn,
-        kp,
-        kd,
-        h,
-        tol_r,
-        tol_s,
-        maxit,
-        uctc,
-        derived_tmp,
-        obs,
+        cmd,
+        row(ac.ulo, b, nl),
+        row(ac.uhi, b, nl),
+        applied,
+        p,
+        pl.minv[b],
+        st.alpha,
+        st.beta,
+        st.h,
+        st.nsub,
+        pws,
+        pwm,
+        piws,
     )
-    k = kstep[b]
-    row = tab[pidx[b], min(k, nref)]
+    tk.kstep[b] += 1
+    pos_res, vel_res = residuals_f(q, v, p, pws, pwm, piws)
+    ou.cres[b] = pos_res
+    finite = observe_one(b, sc, st, pl, ct, tk, ou, sw)
+    k = tk.kstep[b]
+    rw = tk.tab[tk.pidx[b], min(k, st.nref)]
     track = 0.0
     for j in range(nl):
-        e = (q[b, CIDX[j]] - row[j]) / TRACK_SCALE
+        e = (q[CIDX[j]] - rw[j]) / TRACK_SCALE
         track += e * e
-    derived_f(q[b], pp[b], derived_tmp[b])
+    der = row(ou.derived, b, nd)
+    derived_f(q, p, der)
     swing = 0.0
     for j in range(nd):
-        e = (derived_tmp[b, j] - row[3 * nl + n + j]) / SWING_SCALE
+        e = (der[j] - rw[3 * nl + n + j]) / SWING_SCALE
         swing += e * e
     effort = 0.0
     for j in range(nl):
-        e = applied[b, j] / fscale
+        e = applied[j] / st.fscale
         effort += e * e
-    rew[b, 0] = -weights[0] * track
-    rew[b, 1] = -weights[1] * swing
-    rew[b, 2] = -weights[2] * effort
+    rew = row(ou.rew, b, 3)
+    rew[0] = -st.weights[0] * track
+    rew[1] = -st.weights[1] * swing
+    rew[2] = -st.weights[2] * effort
     code = TERM_NONE
     worst = 0.0
     for j in range(nl):
-        worst = max(worst, abs(q[b, CIDX[j]] - row[j]))
+        worst = max(worst, abs(q[CIDX[j]] - rw[j]))
     if not finite or not np.isfinite(pos_res) or not np.isfinite(track + swing):
         code = TERM_NONFINITE
-        rew[b, 0] = 0.0
-        rew[b, 1] = 0.0
-        rew[b, 2] = 0.0
-    elif pos_res > max_res:
+        rew[0] = 0.0
+        rew[1] = 0.0
+        rew[2] = 0.0
+    elif pos_res > st.max_res:
         code = TERM_CONSTRAINT
-    elif worst > max_err:
+    elif worst > st.max_err:
         code = TERM_TRACKING
-    ob = obs[b]
+    ob = row(ou.obs, b, ou.no)
     for i in range(ob.shape[0]):
         if ob[i] > OBS_BOUND:
             ob[i] = OBS_BOUND
@@ -390,275 +289,35 @@ def step_one(
         elif ob[i] < -OBS_BOUND:
             ob[i] = -OBS_BOUND
             code = TERM_BOUNDS if code == TERM_NONE else code
-    term[b] = code
+    ou.term[b] = code
 
 
-def step_range(
-    lo,
-    hi,
-    sc,
-    active,
-    act,
-    residual,
-    rscale,
-    fscale,
-    umax,
-    q,
-    v,
-    pp,
-    minvp,
-    alpha,
-    beta,
-    h,
-    nsub,
-    pws,
-    pwm,
-    piws,
-    cmdbuf,
-    applied,
-    sat,
-    dbuf,
-    dpos,
-    mq,
-    mv_,
-    noise,
-    use_noise,
-    tab,
-    pidx,
-    kstep,
-    nsteps,
-    preview,
-    w,
-    w_prev,
-    qu_prev,
-    yu_prev,
-    qdes,
-    ydes,
-    stats,
-    cws,
-    cwm,
-    ciws,
-    pn,
-    minvn,
-    kp,
-    kd,
-    tol_r,
-    tol_s,
-    maxit,
-    uctc,
-    derived_tmp,
-    obs,
-    weights,
-    rew,
-    cres,
-    term,
-    max_err,
-    max_res,
-    ndelay,
-    nref,
-):
+def observe(b, F, I, sat, mats, wm, tab, noise):  # noqa: E741 - I: the int arena
+    """:func:`observe_one` of env b with scratch slot 0 (at reset); the world arrays as in
+    :mod:`ctc_gym.envs.state`. Returns False if the state is not finite."""
+    st, pl, ct, ac, tk, ou, sw = blocks(F, I, sat, mats, wm, tab, noise)
+    return observe_one(b, 0, st, pl, ct, tk, ou, sw)
+
+
+def step_range(lo, hi, sc, active, F, I, sat, mats, wm, tab, noise):  # noqa: E741
     """:func:`step_one` for the active envs b in [lo, hi), serially, with scratch slot ``sc``."""
+    st, pl, ct, ac, tk, ou, sw = blocks(F, I, sat, mats, wm, tab, noise)
     for b in range(lo, hi):
         if active[b]:
-            step_one(
-                b,
-                sc,
-                act,
-                residual,
-                rscale,
-                fscale,
-                umax,
-                q,
-                v,
-                pp,
-                minvp,
-                alpha,
-                beta,
-                h,
-                nsub,
-                pws,
-                pwm,
-                piws,
-                cmdbuf,
-                applied,
-                sat,
-                dbuf,
-                dpos,
-                mq,
-                mv_,
-                noise,
-                use_noise,
-                tab,
-                pidx,
-                kstep,
-                nsteps,
-                preview,
-                w,
-                w_prev,
-                qu_prev,
-                yu_prev,
-                qdes,
-                ydes,
-                stats,
-                cws,
-                cwm,
-                ciws,
-                pn,
-                minvn,
-                kp,
-                kd,
-                tol_r,
-                tol_s,
-                maxit,
-                uctc,
-                derived_tmp,
-                obs,
-                weights,
-                rew,
-                cres,
-                term,
-                max_err,
-                max_res,
-                ndelay,
-                nref,
-            )
+            step_one(b, sc, st, pl, ct, ac, tk, ou, sw)
 
 
-def step_batch(
-    nchunks,
-    active,
-    act,
-    residual,
-    rscale,
-    fscale,
-    umax,
-    q,
-    v,
-    pp,
-    minvp,
-    alpha,
-    beta,
-    h,
-    nsub,
-    pws,
-    pwm,
-    piws,
-    cmdbuf,
-    applied,
-    sat,
-    dbuf,
-    dpos,
-    mq,
-    mv_,
-    noise,
-    use_noise,
-    tab,
-    pidx,
-    kstep,
-    nsteps,
-    preview,
-    w,
-    w_prev,
-    qu_prev,
-    yu_prev,
-    qdes,
-    ydes,
-    stats,
-    cws,
-    cwm,
-    ciws,
-    pn,
-    minvn,
-    kp,
-    kd,
-    tol_r,
-    tol_s,
-    maxit,
-    uctc,
-    derived_tmp,
-    obs,
-    weights,
-    rew,
-    cres,
-    term,
-    max_err,
-    max_res,
-    ndelay,
-    nref,
-):
+def step_chunks(nchunks, active, F, I, sat, mats, wm, tab, noise):  # noqa: E741
     """:func:`step_range` over ``nchunks`` contiguous chunks of the batch, in parallel; chunk c
-    uses scratch slot c (the workspaces need at least ``nchunks`` slots).
+    uses scratch slot c (the world needs at least ``nchunks`` slots).
 
-    Chunks rather than single envs: handing the arrays to a callee from this (reference-counted)
+    Chunks rather than single envs: handing arrays to a callee from this (reference-counted)
     parallel loop costs atomic reference-count updates that the threads contend for, so it is
-    done once per chunk, not once per env.
+    done once per chunk, not once per env — and with the world's eight arrays, not sixty.
     """
     B = active.shape[0]
     size = (B + nchunks - 1) // nchunks
     for c in prange(nchunks):
         lo = c * size
         hi = min(B, lo + size)
-        step_range(
-            lo,
-            hi,
-            c,
-            active,
-            act,
-            residual,
-            rscale,
-            fscale,
-            umax,
-            q,
-            v,
-            pp,
-            minvp,
-            alpha,
-            beta,
-            h,
-            nsub,
-            pws,
-            pwm,
-            piws,
-            cmdbuf,
-            applied,
-            sat,
-            dbuf,
-            dpos,
-            mq,
-            mv_,
-            noise,
-            use_noise,
-            tab,
-            pidx,
-            kstep,
-            nsteps,
-            preview,
-            w,
-            w_prev,
-            qu_prev,
-            yu_prev,
-            qdes,
-            ydes,
-            stats,
-            cws,
-            cwm,
-            ciws,
-            pn,
-            minvn,
-            kp,
-            kd,
-            tol_r,
-            tol_s,
-            maxit,
-            uctc,
-            derived_tmp,
-            obs,
-            weights,
-            rew,
-            cres,
-            term,
-            max_err,
-            max_res,
-            ndelay,
-            nref,
-        )
+        step_range(lo, hi, c, active, F, I, sat, mats, wm, tab, noise)

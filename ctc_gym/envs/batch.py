@@ -8,7 +8,7 @@ from typing import Any
 import numba
 import numpy as np
 
-from ..controller import STAT_CONVERGED, STAT_ITERATIONS, STAT_RESIDUAL, controller_kernels
+from ..controller import NUM_STATS, STAT_CONVERGED, STAT_ITERATIONS, STAT_RESIDUAL, controller_kernels
 from ..controller import history_size as ctrl_history_size
 from ..controller import workspace_shapes as ctrl_ws_shapes
 from ..models.base import NatCoordModel
@@ -16,6 +16,7 @@ from ..plant import plant_kernels
 from ..plant import workspace_shapes as plant_ws_shapes
 from ..trajectory import ArctanTrajectory
 from . import _kernels as K  # noqa: N812 - short name for the kernel module
+from . import state
 from .core import (
     MAX_NOISE_BYTES,
     EnvOptions,
@@ -26,11 +27,60 @@ from .core import (
     sample_trajectory,
 )
 
-
 # ---------------------------------------------------------------------------------- batch
+#: SimBatch attributes that are NumPy views into the world arrays (rebuilt after unpickling).
+_VIEWS = (
+    "q",
+    "v",
+    "pp",
+    "minvp",
+    "w",
+    "w_prev",
+    "qu_prev",
+    "yu_prev",
+    "qdes",
+    "ydes",
+    "stats",
+    "uctc",
+    "act",
+    "cmd",
+    "applied",
+    "ulo",
+    "uhi",
+    "dbuf",
+    "mq",
+    "mv",
+    "obs",
+    "rew",
+    "cres",
+    "derived_tmp",
+    "pidx",
+    "kstep",
+    "dpos",
+    "ndelay",
+    "term",
+    "pn",
+    "minvn",
+    "settings",
+    "isettings",
+)
+
+
 class SimBatch:
     """B simulation states (plant, controller, delay line, noise, table pointers) and their
-    step. ``B = 1`` backs the single environment, ``B = num_envs`` the vector environment."""
+    step. ``B = 1`` backs the single environment, ``B = num_envs`` the vector environment.
+
+    The state lives in the few *world* arrays of :mod:`ctc_gym.envs.state` (a float and an int
+    arena, the saturation flags, the matrices, the matrix scratch, the tables and the noise),
+    which is all a kernel call passes; the attributes ``q`` (B, n), ``v``, ``applied`` (B, l),
+    ``ulo``/``uhi`` (B, l), ``kstep`` (B,), ... are C-contiguous NumPy views into them. Write into
+    them in place (``sim.uhi[b] = ...``); rebinding an attribute would detach it from the kernels.
+
+    Force bounds: the kernels clip env b's force to [``ulo[b]``, ``uhi[b]``] [N] (±inf:
+    unbounded). ``umax`` (B, l) is the symmetric limit of each env as the options (or
+    ``randomize_plant``) give it; :meth:`reset_env` sets ``ulo = −umax``, ``uhi = umax`` only
+    under ``randomize_plant`` (else they keep what the construction or a caller put there).
+    """
 
     def __init__(self, opts: EnvOptions, num: int) -> None:
         self.opts = opts
@@ -41,37 +91,96 @@ class SimBatch:
         self.d = len(nom.derived_names)
         self._compile()
         B = num
-        f = np.zeros
-        self.q, self.v = f((B, n)), f((B, n))
-        self.pp = np.tile(pm.params, (B, 1))
-        self.minvp = np.tile(pm.mass_inv, (B, 1, 1))
         # Scratch of the plant and controller kernels: one slot per chunk of the parallel step
         # (see step_all), not one per env, so that a batch's working set stays in cache.
         S = self.scratch_slots = min(B, self.CHUNKS_PER_THREAD * numba.config.NUMBA_NUM_THREADS)
-        # Each slot padded by a cache line or more, so that threads never write to one line.
         pws, pwm = plant_ws_shapes(n, m, l)
-        self.pws, self.pwm = f((S, pws[0] + 16)), f((S, pwm[0] + 1) + pwm[1:])
-        self.piws = f((S, m + 16), dtype=np.int64)
         cws, cwm = ctrl_ws_shapes(n, m, l)
-        self.cws, self.cwm = f((S, cws[0] + 16)), f((S, cwm[0] + 1) + cwm[1:])
-        self.ciws = f((S, n + m + 16), dtype=np.int64)
-        self.w, self.w_prev = f((B, n + m)), f((B, ctrl_history_size(n, m)))
-        self.qu_prev, self.yu_prev = f((B, n - l)), f((B, n - l))
-        self.qdes, self.ydes, self.stats = f((B, n)), f((B, n)), f((B, 5))
-        self.pn = np.ascontiguousarray(nom.params)
-        self.minvn = np.ascontiguousarray(nom.mass_inv)
-        self.cmd, self.applied, self.uctc = f((B, l)), f((B, l)), f((B, l))
-        self.sat = f(B, dtype=np.bool_)
-        # Per-env actuation (drawn per episode under randomize_plant): force limit, delay line.
+        nw = n + m
+        self.obs_dim = observation_size(opts)
+        npar = pm.params.size
+        dmax = max(opts.max_delay, 1)
+        fw = {
+            "settings": state.NUM_S,
+            "weights": 3,
+            "pn": nom.params.size,
+            "q": n,
+            "v": n,
+            "pp": npar,
+            "w": nw,
+            "hist": ctrl_history_size(n, m),
+            "qu_prev": n - l,
+            "yu_prev": n - l,
+            "qdes": n,
+            "ydes": n,
+            "stats": NUM_STATS,
+            "uctc": l,
+            "act": l,
+            "cmd": l,
+            "applied": l,
+            "ulo": l,
+            "uhi": l,
+            "dbuf": dmax * l,
+            "mq": n,
+            "mv": n,
+            "obs": self.obs_dim,
+            "rew": 3,
+            "cres": 1,
+            "derived": self.d,
+            # Each slot padded by a cache line or more, so that threads never write to one line.
+            "pws": pws[0] + state.PAD,
+            "cws": cws[0] + state.PAD,
+        }
+        npre = opts.preview_offsets.size
+        iw = {
+            "isettings": state.NUM_SI,
+            "preview": npre,
+            "pidx": 1,
+            "kstep": 1,
+            "dpos": 1,
+            "ndelay": 1,
+            "term": 1,
+            "piws": m + state.PAD,
+            "ciws": nw + state.PAD,
+        }
+        lay = self._layout = state.make_layout(B, S, fw, iw)
+        self._F = np.zeros(lay.nf)
+        self._I = np.zeros(lay.ni, dtype=np.int64)
+        self._I[: state.HEADER] = state.header(lay, B, S)
+        self.sat = np.zeros(B, dtype=np.bool_)
+        self._mats = np.zeros((3 + B, n, n))
+        dd = max(pwm[1], pwm[2], cwm[1], cwm[2])
+        self._wm = np.zeros((S, 2, max(pwm[0], cwm[0]) + 1, dd, dd))
+        self._bind_views()
+        # Settings.
+        st = self.settings
+        st[state.S_H], st[state.S_ALPHA], st[state.S_BETA] = opts.h, opts.alpha, opts.beta
+        st[state.S_RSCALE], st[state.S_FSCALE] = opts.residual_scale, opts.force_scale
+        st[state.S_TOL_R], st[state.S_TOL_S] = opts.tol_residual, opts.tol_step
+        st[state.S_MAX_ERR] = opts.max_tracking_error
+        st[state.S_MAX_RES] = opts.max_constraint_residual
+        self._fview("weights", (3,))[:] = opts.reward_weights
+        self.noise_on = opts.noise_possible
+        si = self.isettings
+        si[state.SI_NSUB], si[state.SI_MAXIT] = opts.substeps, opts.max_iterations
+        si[state.SI_NSTEPS], si[state.SI_NREF] = opts.steps, opts.steps
+        si[state.SI_RESIDUAL], si[state.SI_NOISE] = int(opts.residual), int(self.noise_on)
+        self._iview("preview", (npre,))[:] = opts.preview_offsets
+        self._mats[0], self._mats[1] = opts.Kp, opts.Kd
+        self._mats[2] = nom.mass_inv
+        self.pn.setflags(write=True)
+        self.pn[:] = nom.params
+        self.pn.setflags(write=False)  # the nominal model's, read-only as its params
+        self.pp[:] = pm.params
+        self.minvp[:] = pm.mass_inv
+        # Per-env actuation (drawn per episode under randomize_plant): force bounds, delay line.
         self.umax = np.tile(opts.force_limit, (B, 1))
-        self.ndelay = np.full(B, opts.delay, dtype=np.int64)
-        self.dbuf = f((B, max(opts.max_delay, 1), l))
-        self.dpos = f(B, dtype=np.int64)
+        self.ulo[:] = -self.umax
+        self.uhi[:] = self.umax
+        self.ndelay[:] = opts.delay
         self.noise_level = np.tile([opts.noise_position, opts.noise_velocity], (B, 1))
         self.plants: list[NatCoordModel] = [pm] * B  # each env's simulated plant
         self.drawn: list[dict[str, Any] | None] = [None] * B
-        self.mq, self.mv = f((B, n)), f((B, n))
-        self.noise_on = opts.noise_possible
         rows = opts.steps + 1 + (int(opts.preview_offsets[-1]) if opts.preview_offsets.size else 0)
         if self.noise_on and B * rows * 2 * n * 8 > MAX_NOISE_BYTES:
             raise ValueError(
@@ -79,49 +188,77 @@ class SimBatch:
                 f"{B * rows * 2 * n * 8 / 2**30:.1f} GiB, more than {MAX_NOISE_BYTES / 2**30:g} GiB; use "
                 "fewer envs (num_envs) or a shorter episode"
             )
-        self.noise = f((B, rows, 2 * n)) if self.noise_on else f((B, 1, 2 * n))
-        self.kstep = f(B, dtype=np.int64)
-        self.pidx = f(B, dtype=np.int64)
-        self._tab = f((1, rows, layout(nom)["width"].stop))
+        self.noise = np.zeros((B, rows, 2 * n)) if self.noise_on else np.zeros((B, 1, 2 * n))
+        self._tab = np.zeros((1, rows, layout(nom)["width"].stop))
         self.slot_of: dict[int, tuple[int, dict[str, Any]]] = {}
         self.entries: list[dict[str, Any]] = [{} for _ in range(B)]
-        self.derived_tmp = f((B, self.d))
-        self.obs_dim = observation_size(opts)
-        self.obs = f((B, self.obs_dim))
-        self.act = f((B, l))
-        self.rew = f((B, 3))
-        self.cres = f(B)
-        self.term = f(B, dtype=np.int64)
+        self._all = np.ones(B, dtype=np.bool_)
+
+    def _fview(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        return state.view(self._F, self._layout.floats[name], shape)
+
+    def _iview(self, name: str, shape: tuple[int, ...]) -> np.ndarray:
+        return state.view(self._I, self._layout.ints[name], shape)
+
+    def _bind_views(self) -> None:
+        """The named NumPy views into the world arrays (see the class docstring)."""
+        B, l, S = self.B, self.l, self.scratch_slots  # noqa: E741
+        lay = self._layout
+
+        def fv(name: str, *shape: int) -> np.ndarray:
+            return self._fview(name, shape)
+
+        def per_env(name: str) -> np.ndarray:
+            return fv(name, B, lay.floats[name][1])
+
+        for name in ("q", "v", "pp", "w", "qu_prev", "yu_prev", "qdes", "ydes", "stats", "uctc", "act"):
+            setattr(self, name, per_env(name))
+        for name in ("cmd", "applied", "ulo", "uhi", "mq", "mv", "obs", "rew"):
+            setattr(self, name, per_env(name))
+        self.w_prev = per_env("hist")
+        self.derived_tmp = per_env("derived")
+        self.cres = fv("cres", B)
+        self.dbuf = fv("dbuf", B, lay.floats["dbuf"][1] // l, l)
+        for name in ("pidx", "kstep", "dpos", "ndelay", "term"):
+            setattr(self, name, self._iview(name, (B,)))
+        self.settings = fv("settings", state.NUM_S)
+        self.isettings = self._iview("isettings", (state.NUM_SI,))
+        self.pn = fv("pn", lay.floats["pn"][1])
+        self.pn.setflags(write=False)
+        self.minvn = self._mats[2]
+        self.minvp = self._mats[3:]
+        # Scratch slot 0 for the Python-side calls at reset (project, residuals, controller reset).
+        self._pws0 = fv("pws", S, lay.floats["pws"][1])[0]
+        self._cws0 = fv("cws", S, lay.floats["cws"][1])[0]
+        self._piws0 = self._iview("piws", (S, lay.ints["piws"][1]))[0]
+        self._ciws0 = self._iview("ciws", (S, lay.ints["ciws"][1]))[0]
+        self._pwm0, self._cwm0 = self._wm[0, 0], self._wm[0, 1]
 
     # ------------------------------------------------------------------ pickling
     def __getstate__(self) -> dict[str, Any]:
-        state = dict(self.__dict__)
+        state_ = dict(self.__dict__)
         for key in ("pk", "ck", "ek"):  # compiled kernels: rebuilt (from numba's cache) on load
-            state.pop(key)
-        # Pickling drops the read-only flag, and numba types a read-only array apart: restored on
-        # load, so that a copy calls the kernels already compiled for the original.
-        state["_readonly"] = [
-            k for k, v in state.items() if isinstance(v, np.ndarray) and not v.flags.writeable
-        ]
-        return state
+            state_.pop(key)
+        for key in _VIEWS + ("_pws0", "_cws0", "_piws0", "_ciws0", "_pwm0", "_cwm0"):
+            state_.pop(key)  # views: pickled apart they would no longer share the world's memory
+        return state_
 
-    def __setstate__(self, state: dict[str, Any]) -> None:
-        state = dict(state)
-        readonly = state.pop("_readonly", ())
-        self.__dict__.update(state)
-        for key in readonly:
-            getattr(self, key).setflags(write=False)
+    def __setstate__(self, state_: dict[str, Any]) -> None:
+        self.__dict__.update(state_)
         # ids change across pickling: re-key the table slots by the unpickled entries
         self.slot_of = {id(e): (s, e) for s, e in self.slot_of.values()}
+        self._bind_views()
         self._compile()
 
     def _compile(self) -> None:
-        """The plant, controller and environment kernels of this batch's models (compiled once per
-        model kind, then from numba's cache)."""
+        """The plant, controller and environment kernels of this batch's models (compiled at
+        their first call, once per model kind, then from numba's cache)."""
         nom, pm = self.opts.nominal, self.opts.plant_model
         self.pk = plant_kernels(pm.kernels, pm.n, pm.m, pm.l)
         self.ck = controller_kernels(nom.kernels, nom.controlled, nom.n, nom.m)
-        self.ek = K.env_kernels(nom.kernels, self.pk, self.ck, nom.controlled, nom.n, len(nom.derived_names))
+        self.ek = K.env_kernels(
+            nom.kernels, self.pk, self.ck, nom.controlled, nom.n, nom.m, len(nom.derived_names)
+        )
 
     # ------------------------------------------------------------------ tables in one array
     def _slot(self, entry: dict[str, Any]) -> int:
@@ -154,6 +291,8 @@ class SimBatch:
             self.plants[b], self.drawn[b] = pm, drawn
             self.pp[b], self.minvp[b] = pm.params, pm.mass_inv
             self.umax[b] = drawn["force_limit"]
+            self.ulo[b] = -self.umax[b]
+            self.uhi[b] = self.umax[b]
             self.ndelay[b] = drawn["delay"]
             self.noise_level[b] = drawn["noise"]
         entry = episode_table(opts, traj, self.plants[b])
@@ -162,12 +301,8 @@ class SimBatch:
         self.pidx[b] = self._slot(entry)
         self.kstep[b] = 0
         q, v = entry["q0"].copy(), entry["qdot0"].copy()
-        if (
-            self.pk.project(
-                q, v, self.pp[b], self.minvp[b], 1e-14, 50, self.pws[0], self.pwm[0], self.piws[0]
-            )
-            < 0
-        ):
+        pws, pwm, piws = self._pws0, self._pwm0, self._piws0
+        if self.pk.project(q, v, self.pp[b], self.minvp[b], 1e-14, 50, pws, pwm, piws) < 0:
             raise RuntimeError("initial state could not be projected onto the constraints")
         self.q[b], self.v[b] = q, v
         self.dbuf[b] = 0.0
@@ -181,9 +316,7 @@ class SimBatch:
         self.term[b] = 0
         self.sat[b] = False
         self.applied[b] = 0.0
-        self.cres[b] = self.pk.residuals(
-            self.q[b], self.v[b], self.pp[b], self.pws[0], self.pwm[0], self.piws[0]
-        )[0]
+        self.cres[b] = self.pk.residuals(self.q[b], self.v[b], self.pp[b], pws, pwm, piws)[0]
         mq = self.q[b] + (self.noise[b, 0, : self.n] if self.noise_on else 0.0)
         mv = self.v[b] + (self.noise[b, 0, self.n :] if self.noise_on else 0.0)
         lay = layout(opts.nominal)
@@ -204,118 +337,25 @@ class SimBatch:
             opts.h,
             opts.tol_residual,
             opts.max_iterations,
-            self.cws[0],
-            self.cwm[0],
-            self.ciws[0],
+            self._cws0,
+            self._cwm0,
+            self._ciws0,
         )
         if ok < 0:
             raise RuntimeError("the controller cannot start from the initial measurement")
         self.stats[b] = 0.0
-        ok = self.ek.observe_one(
-            b,
-            0,
-            opts.residual,
-            self.q,
-            self.v,
-            self.mq,
-            self.mv,
-            self.noise,
-            self.noise_on,
-            self._tab,
-            self.pidx,
-            self.kstep,
-            opts.steps,
-            opts.preview_offsets,
-            self.w,
-            self.w_prev,
-            self.qu_prev,
-            self.yu_prev,
-            self.qdes,
-            self.ydes,
-            self.stats,
-            self.cws,
-            self.cwm,
-            self.ciws,
-            self.pn,
-            self.minvn,
-            opts.Kp,
-            opts.Kd,
-            opts.h,
-            opts.tol_residual,
-            opts.tol_step,
-            opts.max_iterations,
-            self.uctc,
-            self.derived_tmp,
-            self.obs,
-        )
-        if not ok:
+        if not self.ek.observe(b, *self._world()):
             raise RuntimeError("the initial state is not finite")
 
-    def _args(self):
-        o = self.opts
-        return (
-            self.act,
-            o.residual,
-            o.residual_scale,
-            o.force_scale,
-            self.umax,
-            self.q,
-            self.v,
-            self.pp,
-            self.minvp,
-            o.alpha,
-            o.beta,
-            o.h,
-            o.substeps,
-            self.pws,
-            self.pwm,
-            self.piws,
-            self.cmd,
-            self.applied,
-            self.sat,
-            self.dbuf,
-            self.dpos,
-            self.mq,
-            self.mv,
-            self.noise,
-            self.noise_on,
-            self._tab,
-            self.pidx,
-            self.kstep,
-            o.steps,
-            o.preview_offsets,
-            self.w,
-            self.w_prev,
-            self.qu_prev,
-            self.yu_prev,
-            self.qdes,
-            self.ydes,
-            self.stats,
-            self.cws,
-            self.cwm,
-            self.ciws,
-            self.pn,
-            self.minvn,
-            o.Kp,
-            o.Kd,
-            o.tol_residual,
-            o.tol_step,
-            o.max_iterations,
-            self.uctc,
-            self.derived_tmp,
-            self.obs,
-            o.reward_weights,
-            self.rew,
-            self.cres,
-            self.term,
-            o.max_tracking_error,
-            o.max_constraint_residual,
-            self.ndelay,
-            o.steps,
-        )
+    def _world(self) -> tuple[np.ndarray, ...]:
+        """The arrays a kernel call passes (:mod:`ctc_gym.envs.state`)."""
+        return (self._F, self._I, self.sat, self._mats, self._wm, self._tab, self.noise)
 
     def step_one(self, b: int) -> None:
-        self.ek.step_one(b, 0, *self._args())
+        """Step env b (its action in ``act[b]``)."""
+        self.ek.step_range(
+            b, b + 1, 0, self._all, self._F, self._I, self.sat, self._mats, self._wm, self._tab, self.noise
+        )
 
     #: Below this many envs the batch is stepped on one thread: starting the thread team costs
     #: more than it saves (and busy-waiting threads steal the cores of parallel training runs).
@@ -325,12 +365,13 @@ class SimBatch:
     CHUNKS_PER_THREAD = 4
 
     def step_all(self, active: np.ndarray) -> None:
+        """Step the envs where ``active`` (B,) bool is set (their actions in ``act``)."""
         threads = numba.get_num_threads()
         if self.B < self.PARALLEL_MIN or threads == 1:
-            self.ek.step_range(0, self.B, 0, active, *self._args())
+            self.ek.step_range(0, self.B, 0, active, *self._world())
         else:
             nchunks = min(self.B, self.CHUNKS_PER_THREAD * threads, self.scratch_slots)
-            self.ek.step_batch(nchunks, active, *self._args())
+            self.ek.step_chunks(nchunks, active, *self._world())
 
     # ------------------------------------------------------------------ info helpers
     def newton_stats(self, b: int) -> tuple[int, float, bool]:
