@@ -62,13 +62,19 @@ print(json.dumps({"import": t_import, "make": t_make, "reset": t_reset, "total":
 """
 
 
-def run_child(env_id: str, cache_dir: str, source: str | None) -> dict:
-    """One fresh process: times [s] and numba's per-kernel compile/load times."""
+def run_child(env_id: str, cache_dir: str, source: str) -> dict:
+    """One fresh process on the package in folder ``source``: times [s] and numba's per-kernel
+    compile/load times."""
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
-    if source:
-        env["PYTHONPATH"] = source + os.pathsep + env.get("PYTHONPATH", "")
+    env["PYTHONPATH"] = source + os.pathsep + env.get("PYTHONPATH", "")
+    # cwd too: ``python -c`` puts the working directory ahead of PYTHONPATH
     out = subprocess.run(
-        [sys.executable, "-c", _CHILD, env_id], env=env, capture_output=True, text=True, check=True
+        [sys.executable, "-c", _CHILD, env_id],
+        env=env,
+        cwd=source,
+        capture_output=True,
+        text=True,
+        check=True,
     )
     return json.loads(out.stdout.strip().splitlines()[-1])
 
