@@ -222,3 +222,34 @@ def test_the_controller_tracks_every_system_closely(name):
         if tr:
             break
     assert worst < 1.0  # within one reward scale (1 cm here) everywhere
+
+
+def test_asymmetric_force_bounds_clip_each_input_to_its_own_interval():
+    bounds = {"lower": [0.0, 0.05], "upper": [0.2, 0.14]}
+    env = gym.make("ctc_gym:PlanarQuadrotorNatCoord-v1", force_limit=bounds)
+    env.reset(seed=0)
+    scale = env.unwrapped.options.force_scale
+    for action, expected in (
+        ([1.0, 1.0], [0.2, 0.14]),
+        ([-1.0, -1.0], [0.0, 0.05]),
+        ([0.3, 0.3], [0.3 * scale, 0.3 * scale]),
+    ):
+        _, _, _, _, info = env.step(np.array(action, dtype=np.float32))
+        np.testing.assert_allclose(info["force_applied"], expected, rtol=1e-6)
+        assert info["saturated"] == (not np.allclose(np.float32(action) * scale, expected))
+
+
+@pytest.mark.parametrize(
+    "limit, message",
+    [
+        ({"lower": [0.0, 0.0]}, "needs both lower and upper"),
+        ({"lower": [0.0], "upper": [1.0, 1.0]}, "force_limit.lower must be a list of 2"),
+        ({"lower": [0.5, 0.0], "upper": [0.5, 1.0]}, "force_limit.lower[0] must be below"),
+        ({"lower": [0.0, 0.0], "upper": [1.0, 1e9]}, "force_limit.upper[1]"),
+        ({"lower": [0.0, 0.0], "upper": [1.0, 1.0], "mid": 1}, "unknown key"),
+    ],
+)
+def test_bad_force_bounds_are_refused_naming_the_field(limit, message):
+    with pytest.raises(ValueError) as err:
+        gym.make("ctc_gym:PlanarQuadrotorNatCoord-v1", force_limit=limit)
+    assert message in str(err.value)

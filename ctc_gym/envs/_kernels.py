@@ -36,10 +36,9 @@ TERM_NONE, TERM_NONFINITE, TERM_CONSTRAINT, TERM_TRACKING, TERM_BOUNDS = 0, 1, 2
 #: the observation space.
 OBS_BOUND = 1e6
 
-#: Reward scales: a tracking error of TRACK_SCALE metres, a swing deviation of SWING_SCALE radians
-#: and an applied force of ``force_scale`` newtons each cost one unit times their weight.
-TRACK_SCALE = 0.01  # [m]
-SWING_SCALE = 0.05  # [rad]
+# Reward scales: each output's and each derived quantity's declared ``Quantity.scale`` (the
+# system's declaration; ``Settings.weights[3:]``) and ``force_scale`` for the inputs: an error of
+# one scale costs one unit times the term's weight.
 
 
 class EnvKernels(NamedTuple):
@@ -252,13 +251,13 @@ def step_one(b, sc, st, pl, ct, ac, tk, ou, sw):
     rw = tk.tab[tk.pidx[b], min(k, st.nref)]
     track = 0.0
     for j in range(nl):
-        e = (q[CIDX[j]] - rw[j]) / TRACK_SCALE
+        e = (q[CIDX[j]] - rw[j]) / st.weights[3 + j]
         track += e * e
     der = row(ou.derived, b, nd)
     derived_f(q, p, der)
     swing = 0.0
     for j in range(nd):
-        e = (der[j] - rw[3 * nl + n + j]) / SWING_SCALE
+        e = (der[j] - rw[3 * nl + n + j]) / st.weights[3 + nl + j]
         swing += e * e
     effort = 0.0
     for j in range(nl):

@@ -102,7 +102,7 @@ class SimBatch:
         dmax = max(opts.max_delay, 1)
         fw = {
             "settings": state.NUM_S,
-            "weights": 3,
+            "weights": 3 + l + self.d,
             "pn": nom.params.size,
             "q": n,
             "v": n,
@@ -159,7 +159,8 @@ class SimBatch:
         st[state.S_TOL_R], st[state.S_TOL_S] = opts.tol_residual, opts.tol_step
         st[state.S_MAX_ERR] = opts.max_tracking_error
         st[state.S_MAX_RES] = opts.max_constraint_residual
-        self._fview("weights", (3,))[:] = opts.reward_weights
+        scales = [q.scale for q in opts.system.outputs + opts.system.derived]
+        self._fview("weights", (3 + l + self.d,))[:] = np.concatenate([opts.reward_weights, scales])
         self.noise_on = opts.noise_possible
         si = self.isettings
         si[state.SI_NSUB], si[state.SI_MAXIT] = opts.substeps, opts.max_iterations
@@ -175,8 +176,8 @@ class SimBatch:
         self.minvp[:] = pm.mass_inv
         # Per-env actuation (drawn per episode under randomize_plant): force bounds, delay line.
         self.umax = np.tile(opts.force_limit, (B, 1))
-        self.ulo[:] = -self.umax
-        self.uhi[:] = self.umax
+        self.ulo[:] = opts.force_lower
+        self.uhi[:] = opts.force_upper
         self.ndelay[:] = opts.delay
         self.noise_level = np.tile([opts.noise_position, opts.noise_velocity], (B, 1))
         self.plants: list[NatCoordModel] = [pm] * B  # each env's simulated plant

@@ -125,6 +125,8 @@ class EnvOptions:
     beta: float
     substeps: int
     force_limit: np.ndarray
+    force_lower: np.ndarray
+    force_upper: np.ndarray
     force_scale: float
     residual_scale: float
     trajectory: ArctanTrajectory
@@ -267,6 +269,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
             f"preview_steps × preview_dt ({offsets[-1] * h:g} s) must be at most the episode's "
             f"duration ({trajectory.duration:g} s)"
         )
+    limits = _force_bounds(kwargs.get("force_limit"), nominal)
     render_mode = kwargs.get("render_mode")
     if render_mode is not None and (not isinstance(render_mode, str) or render_mode not in render_modes):
         raise ValueError(f"render_mode must be None or one of {render_modes}; got {short_repr(render_mode)}")
@@ -284,7 +287,9 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         alpha=in_range("plant.alpha", plant["alpha"], *BAUMGARTE_RANGE),
         beta=in_range("plant.beta", plant["beta"], *BAUMGARTE_RANGE),
         substeps=bounded_int("plant.substeps", plant["substeps"], 1, MAX_SUBSTEPS),
-        force_limit=check_force_limit(kwargs.get("force_limit"), nominal.l, "force_limit", FORCE_RANGE[1]),
+        force_limit=limits[0],
+        force_lower=limits[1],
+        force_upper=limits[2],
         force_scale=in_range("force_scale", kwargs.get("force_scale", cls.default_force_scale), *FORCE_RANGE),
         residual_scale=in_range("residual_scale", kwargs.get("residual_scale", 1.0), *FORCE_RANGE),
         trajectory=trajectory,
@@ -439,6 +444,33 @@ def draw_plant(opts: EnvOptions, rng: np.random.Generator) -> dict[str, Any]:
     npos = opts.noise_position if r.noise_position is None else float(rng.uniform(*r.noise_position))
     nvel = opts.noise_velocity if r.noise_velocity is None else float(rng.uniform(*r.noise_velocity))
     return {"model": model, "force_limit": limit, "delay": delay, "noise": (npos, nvel)}
+
+
+def _force_bounds(raw: Any, model: NatCoordModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``force_limit``: None (unbounded), a number or a list of l numbers (|u_i| ≤ F_max,i), or
+    a mapping ``{lower: [...], upper: [...]}`` of l numbers each (lower_i < upper_i, e.g. a rotor's
+    [0, T_max]). Returns (the symmetric limit max(|lower|, |upper|), lower, upper), each (l,) [N]."""
+    l, top = model.l, FORCE_RANGE[1]  # noqa: E741
+    if not isinstance(raw, dict):
+        limit = check_force_limit(raw, l, "force_limit", top)
+        return limit, -limit, limit.copy()
+    bounds = _mapping("force_limit", raw, ("lower", "upper"))
+    if set(bounds) != {"lower", "upper"}:
+        raise ValueError("force_limit as a mapping needs both lower and upper: lists of one bound per input")
+    out = {}
+    for key in ("lower", "upper"):
+        vals = bounds[key]
+        if not isinstance(vals, (list, tuple)) or len(vals) != l:
+            raise ValueError(f"force_limit.{key} must be a list of {l} numbers; got {short_repr(vals)}")
+        out[key] = np.array([in_range(f"force_limit.{key}[{i}]", v, -top, top) for i, v in enumerate(vals)])
+    lo, hi = out["lower"], out["upper"]
+    bad = np.flatnonzero(~(lo < hi))
+    if bad.size:
+        i = int(bad[0])
+        raise ValueError(
+            f"force_limit.lower[{i}] must be below force_limit.upper[{i}]; got {lo[i]:g} >= {hi[i]:g}"
+        )
+    return np.maximum(-lo, hi), lo, hi
 
 
 def _trajectory(name: str, raw: Any, cls: type[NatCoordModel], duration: float | None):

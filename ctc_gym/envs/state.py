@@ -35,7 +35,7 @@ from numba import njit
 #: Float fields of F, in order, with their width per env ("shared" fields are stored once).
 FLOAT_FIELDS = (
     "settings",  # shared: the S_* scalars
-    "weights",  # shared (3,): reward weights
+    "weights",  # shared (3 + l + d,): reward weights, then the outputs' and derived scales
     "pn",  # shared (P,): nominal model parameters
     "q",  # (B, n) [m]
     "v",  # (B, n) [m/s]
@@ -137,7 +137,7 @@ class Settings(NamedTuple):
     tol_s: float  # Newton relative step tolerance
     max_err: float  # tracking error ending an episode [m]
     max_res: float  # constraint residual ending an episode [m]
-    weights: np.ndarray  # (3,) reward weights
+    weights: np.ndarray  # (3 + l + d,) reward weights, the outputs' scales, the derived scales
     kp: np.ndarray  # (n, n) [N/m]
     kd: np.ndarray  # (n, n) [N s/m]
     pn: np.ndarray  # (P,) nominal parameters
