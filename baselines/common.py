@@ -224,10 +224,12 @@ def make_policy(spec: str, env: gym.Env | None = None):
         return ZeroPolicy()
     if spec == "ctc":
         return ReferenceControllerPolicy()
-    if spec == "lqr":
-        from .lqr import LQRTrackingPolicy
+    if spec == "lqr":  # the cart-pole's own LQR there, the generic one on every other system
+        from .lqr import lqr_policy
 
-        pol = LQRTrackingPolicy(env or gym.make(PLAIN_ID))
+        if env is None:
+            return _PerScenario(lqr_policy)
+        pol = lqr_policy(env)
         pol.env_id = PLAIN_ID
         return pol
     if spec == "mpc":
@@ -238,8 +240,9 @@ def make_policy(spec: str, env: gym.Env | None = None):
 
 
 class _PerScenario:
-    """A baseline built for each environment it acts on (MPC needs the scenario's force limit):
-    :meth:`bind` gives the policy for one env."""
+    """A baseline built for each environment it acts on (MPC needs the scenario's force limit,
+    LQR the scenario's system): :meth:`bind` gives the policy for one env. ``cls``: a class or a
+    factory ``cls(env)``; its ``systems`` attribute (None when absent: every system)."""
 
     env_id = PLAIN_ID
 
