@@ -26,7 +26,7 @@ def register_system(system):
     add(system)
     classes_of(system)
     ids = []
-    for residual in (False, True):
+    for residual in (False, True) if system.environments else ():
         name = system.env_name(residual)
         for version in system.versions:
             env_id = f"{name}-{version}"

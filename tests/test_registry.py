@@ -15,7 +15,7 @@ from ctc_gym.envs.layout import observation_fields
 from ctc_gym.models import REGISTRY
 from ctc_gym.plant import Plant
 
-SYSTEMS = sorted(REGISTRY)
+SYSTEMS = sorted(name for name, system in REGISTRY.items() if system.environments)
 IDS = [f"ctc_gym:{i}" for name in SYSTEMS for i in REGISTRY[name].ids()]
 STEPS = 120
 

@@ -15,6 +15,8 @@ from .vector import NatCoordVectorEnv, vector_class
 def classes_of(system: System) -> dict[str, type]:
     """Make (once) the four environment classes of ``system``; returns them by name."""
     out: dict[str, type] = {}
+    if not system.environments:
+        return out
     for residual in (False, True):
         for make in (env_class, vector_class):
             cls = make(system, residual)

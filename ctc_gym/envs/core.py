@@ -173,6 +173,8 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         raise ValueError(f"unknown argument(s) {sorted(unknown)}; allowed: {sorted(_KNOWN_KWARGS)}")
     system = kwargs.get("system", "cartpole")
     sys_ = get_system(system)
+    if not sys_.environments:
+        raise ValueError(f"system {system!r} has no environments yet (its servo outputs are not coordinates)")
     cls = sys_.model
     model_kw = _mapping("model", kwargs.get("model"), cls.param_names)
     nominal = cls(**model_kw, prefix="model")

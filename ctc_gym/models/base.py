@@ -359,6 +359,9 @@ class System:
             model's ``controlled`` is empty); None: the outputs are the controlled coordinates.
         servo_level: how the general controller imposes them (``"position"`` or
             ``"velocity+acceleration"``, see :mod:`ctc_gym.servo`).
+        environments: whether the system has Gymnasium environments. The environments' compiled
+            step supports closed-form servo constraints only, so a system with a general
+            ``servo`` has its reproduce case and controller but no env ids yet.
     """
 
     name: str
@@ -377,6 +380,7 @@ class System:
     param_units: tuple[str, ...] = ()
     servo: Any = None
     servo_level: str = "velocity+acceleration"
+    environments: bool = True
 
     def __post_init__(self) -> None:
         m = self.model
@@ -402,7 +406,10 @@ class System:
         return f"{self.stem}NatCoord{'Residual' if residual else ''}"
 
     def ids(self) -> list[str]:
-        """Every registered Gymnasium id of the system (plain and residual, each version)."""
+        """Every registered Gymnasium id of the system (plain and residual, each version; none
+        without ``environments``)."""
+        if not self.environments:
+            return []
         return [f"{self.env_name(r)}-{v}" for r in (False, True) for v in self.versions]
 
 

@@ -103,7 +103,17 @@ from numba import njit
 from .._jets import jderiv2, jdiv, jmul, jsqrt
 from .._validation import in_range
 from ..trajectory import ArctanTrajectory
-from .base import LENGTH_RANGE, Derived, ModelKernels, NatCoordModel, ReferenceTrajectory
+from .base import (
+    LENGTH_RANGE,
+    Derived,
+    ModelKernels,
+    NatCoordModel,
+    Quantity,
+    ReferenceTrajectory,
+    RenderScene,
+    System,
+    register,
+)
 
 # Ranges of the shaft's parameters (closed intervals, SI units); the radius uses LENGTH_RANGE [m].
 INERTIA_RANGE = (1e-6, 1e3)  # [kg m^2]
@@ -595,3 +605,59 @@ def flat_reference(
         },
         extras={"max_twist_ratio": sin_max},
     )
+
+
+# ------------------------------------------------------------------ the task, for the registry
+def _scene(q: np.ndarray, desired: np.ndarray, applied: np.ndarray) -> RenderScene:
+    """The two disks side by side (motor left, rotor right), each with its rim point, and the
+    rotor's desired rim point."""
+    x1, y1, x2, y2 = (float(v) for v in q)
+    r = math.hypot(x1, y1) or 1.0
+    s = 0.3 / r  # drawn radius 0.3 m
+    c1, c2 = (-0.5, 0.0), (0.5, 0.0)
+    p1, p2 = (c1[0] + s * x1, s * y1), (c2[0] + s * x2, s * y2)
+    d = float(desired[0])
+    return RenderScene(
+        bodies=((c1[0], 0.0, 0.04, 0.04), (c2[0], 0.0, 0.04, 0.04)),
+        masses=(p1, p2),
+        links=((c1, p1), (c2, p2), (c1, c2)),
+        targets=((c2[0] + 0.3 * math.cos(d), 0.3 * math.sin(d)),),
+        arrows=((c1[0], -0.4, 10.0 * float(applied[0])),),
+        label=f"twist {math.degrees(math.atan2(x1 * y2 - y1 * x2, x1 * x2 + y1 * y2)):+.2f} deg",
+    )
+
+
+def _servo():
+    from ..servo import angle_servo
+
+    return angle_servo(-1, -1, 2, 3)  # θ2 = atan2(y2, x2)
+
+
+SYSTEM = register(
+    System(
+        name="elastic_shaft",
+        stem="ElasticShaft",
+        model=ElasticShaftModel,
+        title="A motor and a rotor joined by an elastic shaft (one torque, the rotor angle tracked)",
+        description=(
+            "A motor disk (J1 = 0.01 kg·m², torque τ) drives a rotor disk (J2 = 0.03 kg·m²) through a "
+            "torsional spring (k = 2 N·m/rad) and an optional damper. Each disk is one rim point in "
+            "natural coordinates, q = [x1, y1, x2, y2], with two constraints (the rims); the spring "
+            "energy k(1 − cos Δθ) follows from the rim points. The output, the rotor angle θ2, is not a "
+            "coordinate: the servo constraint is h(q) = atan2(y2, x2) = θ2ᵈ(t), of relative degree 4 "
+            "(τ ≈ (J1 + J2) θ̈2 + J1 J2 θ2⁽⁴⁾/k), solved by the general-servo controller."
+        ),
+        outputs=(Quantity("theta2", "rad", 0.01, "θ2", "rotor angle", (-math.pi, math.pi)),),
+        derived=(
+            Quantity("theta1", "rad", 0.05, "θ1", "motor angle", (-math.pi, math.pi)),
+            Quantity("theta2", "rad", 0.05, "θ2", "rotor angle", (-math.pi, math.pi)),
+            Quantity("twist", "rad", 0.05, "Δθ", "shaft twist θ2 − θ1", (-math.pi, math.pi)),
+        ),
+        figure="Fig. 1(b)",
+        cases=("shaft", "shaft_saturated"),
+        scene=_scene,
+        param_units=("kg m^2", "kg m^2", "N m/rad", "N m s/rad", "m"),
+        servo=_servo(),
+        environments=False,
+    )
+)
