@@ -14,7 +14,6 @@ from ctc_gym.models.acroboter import (
     ACROBOTER_KERNELS,
     TRANSFER,
     AcroboterModel,
-    _outputs,
     _psi_accel,
     task,
 )
@@ -75,7 +74,10 @@ def test_mass_matrix_is_the_kinetic_energy(acro, rng):
         pose, rate = y[k, :6], y[k, 6:]
         plus, minus = _points(pose + eps * rate, par), _points(pose - eps * rate, par)
         Cd = (plus[1] - minus[1]) / (2 * eps)
-        ld = [(np.linalg.norm(plus[i] - plus[1]) - np.linalg.norm(minus[i] - minus[1])) / (2 * eps) for i in (3, 4)]
+        ld = [
+            (np.linalg.norm(plus[i] - plus[1]) - np.linalg.norm(minus[i] - minus[1])) / (2 * eps)
+            for i in (3, 4)
+        ]
         kinetic = 0.5 * qd[k] @ acro.mass_matrix @ qd[k]
         expected = 0.5 * (
             par["m_A"] * rate[0] ** 2
@@ -129,7 +131,10 @@ def test_input_matrix_is_the_virtual_work(acro, rng):
         q, dq = acro.state_from_minimal(np.concatenate([pose, dpose]))  # dq: tangent to φ = 0
         eps = 1e-6
         plus, minus = _points(pose + eps * dpose, par), _points(pose - eps * dpose, par)
-        dl = [(np.linalg.norm(plus[i] - plus[1]) - np.linalg.norm(minus[i] - minus[1])) / (2 * eps) for i in (3, 4)]
+        dl = [
+            (np.linalg.norm(plus[i] - plus[1]) - np.linalg.norm(minus[i] - minus[1])) / (2 * eps)
+            for i in (3, 4)
+        ]
         u = rng.normal(size=5) * 10.0
         eb = np.array([np.cos(pose[5]), np.sin(pose[5])])
         work = u[0] * dpose[0] + u[1] * dpose[1] + u[2] * dl[0] + u[3] * dl[1] + u[4] * eb @ dpose[3:5]
@@ -143,16 +148,19 @@ def test_input_matrix_is_the_virtual_work(acro, rng):
     assert np.max(np.abs(acro.phi(tilted))) <= 1e-15
 
 
+def _still(model, q):
+    """A 1 s path that holds the outputs of the configuration q (10,) still."""
+    held = {
+        name: {"x0": float(q[i]), "moves": [{"distance": 0.0}]}
+        for name, i in zip(task("transfer").names, model.controlled)
+    }
+    return model.trajectory_from_dict({"duration": 1.0, **held})
+
+
 def test_hanging_at_rest_holds_the_weight_with_the_winches(acro):
     """At rest the winches pull (W_i = −tension < 0), the main cable carries (m + m_C) g, the
     secondary cables share m g along their directions, the climber and the fan do nothing."""
-    traj = acro.trajectory_from_dict(
-        {
-            "duration": 1.0,
-            **{k: {"x0": v, "moves": [{"distance": 0.0}]} for k, v in zip(("xA", "l0", "xG", "zG"), (0, 1, 0, -1.55))},
-            "zB": {"x0": -1.55, "moves": [{"distance": 0.0}]},
-        }
-    )
+    traj = _still(acro, acro.hanging_state())
     ref = acro.analytical_reference(traj, np.linspace(0.0, 1.0, 11))
     mass, mC, g = acro.param("m"), acro.param("m_C"), acro.param("g")
     u = ref.force
@@ -180,6 +188,29 @@ def test_internal_dynamics_is_an_undamped_swing(acro):
     assert omega == pytest.approx(10.9725, abs=1e-4)
     assert np.allclose(np.sort(eig.imag), [-omega, omega], rtol=1e-7)
     assert np.max(np.abs(eig.real)) <= 1e-6
+
+
+def _open_loop_eigenvalues(model, zG=-1.55):
+    """Eigenvalues of the plant's ODE (with its Baumgarte terms) linearised about the hanging pose
+    (ℓ0 = 1 m, centre at zG [m]) at rest under the inputs that hold it, by finite differences."""
+    q0 = model.hanging_state(zG=zG)
+    hold = model.analytical_reference(_still(model, q0), np.array([0.0])).force[0]
+    plant = Plant(model)
+    x0 = np.concatenate([q0, np.zeros(10)])
+
+    def f(x):
+        return np.concatenate([x[10:], plant.acceleration(x[:10], x[10:], hold)[0]])
+
+    return np.linalg.eigvals(_fd(f, x0))
+
+
+def test_open_loop_hanging_pose_is_neutrally_stable(acro):
+    """Under constant inputs the hanging pose has no growing mode (the body's roll on its cable
+    pair is stable, b > a²/c_v); with the attachments close to G (a = 0.2, b = 0.05 m, c_v = 0.4 m)
+    it has one, +4.01 1/s (module docstring)."""
+    assert np.max(_open_loop_eigenvalues(acro).real) <= 1e-3
+    low = _open_loop_eigenvalues(AcroboterModel(a=0.2, b=0.05), zG=-1.45)
+    assert np.max(low.real) == pytest.approx(4.01, abs=0.01)
 
 
 @pytest.mark.parametrize(
@@ -247,7 +278,9 @@ def test_reference_is_consistent(acro, transfer):
     assert np.all(f[:, 2:4] < -8.8) and np.all(f[:, 2:4] > -12.0)
     assert np.max(np.abs(f[:, 4])) < 2.8
     assert np.max(np.abs(ref.derived["psi"].value)) < 0.045
-    assert ref.derived["theta"].value[-1] == pytest.approx(math.asin(0.04 * 2 * math.atan(6) / math.pi / 0.15), abs=1e-9)
+    assert ref.derived["theta"].value[-1] == pytest.approx(
+        math.asin(0.04 * 2 * math.atan(6) / math.pi / 0.15), abs=1e-9
+    )
 
 
 def test_reference_does_not_depend_on_the_sample_grid_or_the_ode_step(acro, transfer):
@@ -295,7 +328,8 @@ def minimal_rhs(acro):
     xC, zC = xA + l0 * sp.sin(psi), -l0 * sp.cos(psi)
     eb, en = sp.Matrix([sp.cos(th), sp.sin(th)]), sp.Matrix([-sp.sin(th), sp.cos(th)])
     G, C = sp.Matrix([xG, zG]), sp.Matrix([xC, zC])
-    lengths = [sp.sqrt(((G + s * par["a"] * eb + par["b"] * en) - C).dot((G + s * par["a"] * eb + par["b"] * en) - C)) for s in (-1, 1)]
+    attach = [G + s * par["a"] * eb + par["b"] * en for s in (-1, 1)]
+    lengths = [sp.sqrt((P - C).dot(P - C)) for P in attach]
     r = sp.Matrix([xA, xC, zC, l0, xG, zG, th, *lengths])
     J = r.jacobian(ys)
     conv = (J * sp.Matrix(vs)).jacobian(ys) * sp.Matrix(vs)
@@ -307,18 +341,26 @@ def minimal_rhs(acro):
     def rhs(_t, y, u):
         Jy = np.asarray(Jf(y[:6]), dtype=float)
         c = np.asarray(cf(y[:6], y[6:]), dtype=float).reshape(-1)
-        f = np.array([u[0], 0.0, -par["m_C"] * g, u[1], u[4] * np.cos(y[5]), u[4] * np.sin(y[5]) - par["m"] * g, 0.0, u[2], u[3]])
+        fan = u[4] * np.array([np.cos(y[5]), np.sin(y[5])])
+        f = np.array([u[0], 0.0, -par["m_C"] * g, u[1], fan[0], fan[1] - par["m"] * g, 0.0, u[2], u[3]])
         acc = np.linalg.solve(Jy.T @ D @ Jy, Jy.T @ (f - D @ c))
         return np.concatenate([y[6:], acc])
 
     return rhs
 
 
+def _minimal(ref, k, order=0):
+    """Minimal coordinates [xA, ℓ0, ψ, xG, zG, θ] of the reference at sample k (order 0), their
+    rates (1) or accelerations (2)."""
+    qs = (ref.q, ref.qdot, ref.qddot)[order][k]
+    field = ("value", "rate", "accel")[order]
+    psi, theta = (getattr(ref.derived[n], field)[k] for n in ("psi", "theta"))
+    return np.array([qs[0], qs[3], psi, qs[4], qs[5], theta])
+
+
 def _minimal_state(ref, k):
-    """The minimal state [xA, ℓ0, ψ, xG, zG, θ] and rates of the reference at sample k."""
-    pos = [ref.q[k, 0], ref.q[k, 3], ref.derived["psi"].value[k], ref.q[k, 4], ref.q[k, 5], ref.derived["theta"].value[k]]
-    rates = [ref.qdot[k, 0], ref.qdot[k, 3], ref.derived["psi"].rate[k], ref.qdot[k, 4], ref.qdot[k, 5], ref.derived["theta"].rate[k]]
-    return np.array(pos + rates)
+    """The minimal state (12,): coordinates and rates at sample k."""
+    return np.concatenate([_minimal(ref, k, 0), _minimal(ref, k, 1)])
 
 
 def test_minimal_model_agrees_with_the_reference(acro, transfer, minimal_rhs):
@@ -326,16 +368,14 @@ def test_minimal_model_agrees_with_the_reference(acro, transfer, minimal_rhs):
     t = np.linspace(0.0, transfer.duration, 25)
     ref = acro.analytical_reference(transfer, t)
     for k in range(t.size):
-        y = _minimal_state(ref, k)
-        acc = minimal_rhs(0.0, y, ref.force[k])[6:]
-        expected = [ref.qddot[k, 0], ref.qddot[k, 3], ref.derived["psi"].accel[k], ref.qddot[k, 4], ref.qddot[k, 5], ref.derived["theta"].accel[k]]
-        assert np.allclose(acc, expected, rtol=1e-9, atol=1e-9)
+        acc = minimal_rhs(0.0, _minimal_state(ref, k), ref.force[k])[6:]
+        assert np.allclose(acc, _minimal(ref, k, 2), rtol=1e-9, atol=1e-9)
 
 
 def test_plant_matches_minimal_coordinate_integration(acro, transfer, minimal_rhs):
     """Plant (h = 0.01 s, 4 RK4 substeps) vs DOP853 at rtol 1e-12 with the same held inputs (the
     reference's, sampled at each period's start) over the 6 s transfer: every output agrees to
-    1e-7 m (measured 1.1e-8 m)."""
+    1e-9 m."""
     h = 0.01
     t = transfer.time_grid(h)
     ref = acro.analytical_reference(transfer, t)
@@ -349,7 +389,7 @@ def test_plant_matches_minimal_coordinate_integration(acro, transfer, minimal_rh
         plant.step(u)
         q_min, _ = acro.state_from_minimal(y)
         worst = max(worst, np.max(np.abs(acro.output(plant.q) - acro.output(q_min))))
-    assert worst <= 1e-7
+    assert worst <= 1e-9  # measured 6.0e-11 m (3.7e-12 m with 8 substeps)
     assert max(plant.constraint_residuals()) <= 1e-9
     assert np.max(np.abs(acro.output(plant.q) - acro.output(ref.q[-1]))) > 1e-4  # held inputs drifted it
 
@@ -370,14 +410,14 @@ def _replay(acro, traj, h, horizon):
 
 
 def test_open_loop_replay_stays_on_target(acro, transfer):
-    """The reference's inputs, replayed without feedback, keep every output within 1e-6 m of its
-    path for 1 s at h = 0.01 s, the drift falling as h² (midpoint sampling), and within 1 mm
+    """The reference's inputs, replayed without feedback, keep every output within 5e-7 m of its
+    path for 1 s at h = 0.01 s, the drift falling as h² (midpoint sampling), and within 2e-5 m
     over the whole 6 s transfer (the system is neutrally stable open loop: the climber and the
     winches are free under constant forces)."""
     e = {h: _replay(acro, transfer, h, 1.0) for h in (0.01, 0.005)}
-    assert e[0.01] <= 1e-6
+    assert e[0.01] <= 5e-7  # measured 1.7e-7 m; 4.2e-8 m at h = 0.005 s
     assert 3.5 <= e[0.01] / e[0.005] <= 4.5
-    assert _replay(acro, transfer, 0.01, 6.0) <= 1e-3
+    assert _replay(acro, transfer, 0.01, 6.0) <= 2e-5  # measured 4.4e-6 m
 
 
 def _closed_loop(acro, traj, h):

@@ -73,7 +73,7 @@ on one vertical, h = zC − zG):
     m_C ℓ0 ψ̈ = −g [m ℓ0 / h + m + m_C] ψ,
 
 an undamped oscillation, eigenvalues ±iω with ω² = g (m ℓ0/h + m + m_C)/(m_C ℓ0): for the
-defaults (h = 0.45 m) ω = 11.64 rad/s (``internal_frequency``). Bounded, not decaying: a
+defaults (h = 0.55 m) ω = 10.97 rad/s (``internal_frequency``). Bounded, not decaying: a
 (marginally stable) centre, so the inverse dynamics exists with bounded inputs, and no ε-method
 is needed. The reference (:func:`internal_reference`) integrates this internal ODE numerically.
 """
@@ -309,10 +309,18 @@ class AcroboterModel(NatCoordModel):
         g: gravity [m/s²], in ``GRAVITY_RANGE``.
         prefix: name of the parameter block in error messages (``model.m_A`` ...).
 
-    Defaults: a 5 kg climber, a 0.5 kg connector, a 2 kg swinging unit (J = 0.05 kg m², 0.4 m
-    between the attachments, 5 cm above G), 0.1 kg reflected inertia per winch. Hanging at rest
-    the main cable carries (m + m_C) g = 24.5 N, each secondary cable 10.97 N (at ℓ1 = ℓ2 =
-    0.447 m); the fan (|T| <= ``FAN_THRUST_MAX``) carries nothing.
+    Defaults: a 5 kg climber, a 0.5 kg connector, a 2 kg swinging unit (J = 0.05 kg m², 0.3 m
+    between the attachments, 0.15 m above G), 0.1 kg reflected inertia per winch. Hanging at rest
+    (``hanging_state``: ℓ0 = 1 m, the attachments 0.4 m below C, ℓ1 = ℓ2 = 0.427 m) the main
+    cable carries (m + m_C) g = 24.5 N, each secondary cable 10.48 N; the fan (|T| <=
+    ``FAN_THRUST_MAX``) carries nothing.
+
+    The attachments sit well above G on purpose: with the winch forces held constant, a cable
+    pair meeting at C lets the body roll like a picture frame on a wire over a nail, about the
+    centre of curvature of the ellipse |P1 − C| + |P2 − C| = const (foci P1, P2), which lies a²/c_v
+    below the attachment bar (c_v the bar's depth below C). That roll is stable only
+    with G below it, b > a²/c_v (here 0.15 > 0.056 m). With a = 0.2, b = 0.05 m it is not: the
+    open-loop plant about the hanging pose then has the real eigenvalues ±4.01 1/s.
     """
 
     name: ClassVar[str] = "acroboter"
@@ -322,7 +330,19 @@ class AcroboterModel(NatCoordModel):
     input_units: ClassVar[tuple[str, ...]] = ("N",) * 5
     num_constraints: ClassVar[int] = 4
     controlled: ClassVar[tuple[int, ...]] = (0, 3, 4, 5, 7)
-    param_names: ClassVar[tuple[str, ...]] = ("m_A", "m_C", "m_w0", "m", "J", "d", "a", "b", "m_w1", "m_w2", "g")
+    param_names: ClassVar[tuple[str, ...]] = (
+        "m_A",
+        "m_C",
+        "m_w0",
+        "m",
+        "J",
+        "d",
+        "a",
+        "b",
+        "m_w1",
+        "m_w2",
+        "g",
+    )
     derived_names: ClassVar[tuple[str, ...]] = ("theta", "psi")
     derived_units: ClassVar[tuple[str, ...]] = ("rad", "rad")
     kernels: ClassVar[ModelKernels] = ACROBOTER_KERNELS
@@ -410,7 +430,9 @@ class AcroboterModel(NatCoordModel):
         mA, mC, mw0, m = (self.param(k) for k in ("m_A", "m_C", "m_w0", "m"))
         return math.sqrt(self.param("g") * (m * l0 / h + m + mC) / (mC * l0))
 
-    def hanging_state(self, xA: float = 0.0, l0: float = 1.0, zG: float = -1.55, theta: float = 0.0) -> np.ndarray:
+    def hanging_state(
+        self, xA: float = 0.0, l0: float = 1.0, zG: float = -1.55, theta: float = 0.0
+    ) -> np.ndarray:
         """The configuration q (10,) [m] at rest with A, C and G on one vertical, C at depth ℓ0 and
         the body tilted by θ [rad] (the secondary cable lengths follow)."""
         d = self.param("d")
@@ -428,7 +450,9 @@ class AcroboterModel(NatCoordModel):
         xA, l0, psi, xG, zG, th = (y[..., k] for k in range(6))
         vA, vl, wpsi, vxG, vzG, wth = (y[..., 6 + k] for k in range(6))
         sp, cp, st, ct = np.sin(psi), np.cos(psi), np.sin(th), np.cos(th)
-        q = np.stack([xA, xA + l0 * sp, -l0 * cp, l0, xG, zG, xG + d * ct, zG + d * st, 0 * xA, 0 * xA], axis=-1)
+        q = np.stack(
+            [xA, xA + l0 * sp, -l0 * cp, l0, xG, zG, xG + d * ct, zG + d * st, 0 * xA, 0 * xA], axis=-1
+        )
         qd = np.stack(
             [
                 vA,
@@ -467,10 +491,11 @@ class AcroboterModel(NatCoordModel):
 
 
 #: Transfer of the swinging unit 1 m sideways and 0.2 m up in 6 s with the climber following and
-#: the main winch lifting 0.2 m (all moves k = 2 1/s, centred at 3 s), while the body tilts by
-#: asin(0.04/0.15) = 15.5° (zB rises 0.04 m more than zG). The climber leads the unit by 0.1 s, so
-#: the fan works (peak |T| 1.6 N). Reference inputs: |F_A| <= 4.2 N, W0 in [−26.9, −22.4] N, W1, W2
-#: in [−14.3, −7.6] N (test_acroboter measures them); the connector swings within ±0.07 rad.
+#: the main winch lifting 0.2 m (all moves k = 2 1/s, centred at 3 s; at 6 s they are 89.5 %
+#: complete), while the body tilts to 0.241 rad = 13.8° (zB rises 0.04 m more than zG). The
+#: climber leads the unit by 0.1 s, so the fan works. Reference inputs (test_acroboter measures
+#: them): F_A in [−3.64, 4.95] N, W0 in [−24.88, −24.50] N, W1 in [−10.48, −8.89] N, W2 in
+#: [−11.92, −10.48] N, T in [−2.74, 1.19] N; the connector swings within ±0.043 rad.
 TRANSFER = {
     "duration": 6.0,
     "xA": {"x0": 0.0, "moves": [{"distance": 1.0, "steepness": 2.0, "center": 2.9}]},
@@ -782,7 +807,9 @@ def internal_reference(
     except np.linalg.LinAlgError:
         raise ValueError("trajectory: the ACROBOTER's inverse dynamics is singular on this path") from None
     if not all(np.all(np.isfinite(a)) for a in (q, qd, qdd, lam, u)):
-        raise ValueError("trajectory: the ACROBOTER's inverse dynamics is singular or not finite on this path")
+        raise ValueError(
+            "trajectory: the ACROBOTER's inverse dynamics is singular or not finite on this path"
+        )
     tension = lam[:, :3] * q[:, [3, 8, 9]]
     if not np.min(tension) > MIN_TENSION:
         i, c = np.unravel_index(int(np.argmin(tension)), tension.shape)
@@ -873,9 +900,9 @@ SYSTEM = register(
             "four constraints, six degrees of freedom, five inputs. Outputs: the climber's "
             "position xA, the main cable length ℓ0, the unit's centre (xG, zG) and its "
             "orientation through the body point's height zB. The internal motion is the "
-            "connector's swing ψ, an undamped 11.6 rad/s oscillation about the hanging pose; the "
+            "connector's swing ψ, an undamped 11.0 rad/s oscillation about the hanging pose; the "
             "exact reference integrates it. The task: carry the unit 1 m sideways and 0.2 m up "
-            "in 6 s while it tilts by 15.5°."
+            "in 6 s while it tilts by 13.8°."
         ),
         outputs=(
             Quantity("xA", "m", 0.01, "xA", "climber position"),
