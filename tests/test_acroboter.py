@@ -12,6 +12,7 @@ from scipy.integrate import solve_ivp
 from ctc_gym.controller import ComputedTorqueController
 from ctc_gym.models.acroboter import (
     ACROBOTER_KERNELS,
+    SYSTEM,
     TRANSFER,
     AcroboterModel,
     _psi_accel,
@@ -213,6 +214,35 @@ def test_open_loop_hanging_pose_is_neutrally_stable(acro):
     assert np.max(low.real) == pytest.approx(4.01, abs=0.01)
 
 
+def _inverse_dynamics_condition(model, q, internal):
+    """Condition number of the matrix [M e | Φ_qᵀ | −H] that the inverse dynamics solves for the
+    internal acceleration, λ and u at q, with e = ∂q̈/∂(internal acceleration) at fixed outputs:
+    the swing ψ (outputs with ℓ0) or zC (outputs with xC instead)."""
+    e = np.zeros(10)
+    l0 = np.hypot(q[1] - q[0], q[2])
+    if internal == "psi":
+        psi = math.atan2(q[1] - q[0], -q[2])
+        e[1:3] = l0 * np.array([math.cos(psi), math.sin(psi)])
+    else:
+        e[2], e[3] = 1.0, q[2] / l0
+    for i, P in zip((8, 9), model.attachment_points(q)):
+        e[i] = -(P - q[1:3]) @ e[1:3] / q[i]
+    A = np.column_stack([model.mass_matrix @ e, model.phi_q(q).T, -model.input_matrix(q)])
+    return np.linalg.cond(A)
+
+
+def test_the_main_cable_length_is_a_regular_fifth_output(acro):
+    """With ℓ0 as the fifth output the inverse dynamics is well conditioned in the hanging pose;
+    with xC instead it is singular there (the main cable's tension has no horizontal part)."""
+    for offset in (0.0, 0.05, 0.2):
+        q = acro.hanging_state()
+        q[0] -= offset  # the climber off the connector's vertical: the main cable tilted
+        q[3] = np.hypot(q[1] - q[0], q[2])
+        assert _inverse_dynamics_condition(acro, q, "psi") < 20.0
+        cond_xc = _inverse_dynamics_condition(acro, q, "zC")
+        assert cond_xc > 1e12 if offset == 0.0 else cond_xc < 100.0
+
+
 @pytest.mark.parametrize(
     "field, value",
     [
@@ -246,6 +276,18 @@ def test_tasks_are_path_trajectories(acro):
     assert task("transfer").names == ("xA", "l0", "xG", "zG", "zB")
     with pytest.raises(ValueError, match="unknown ACROBOTER task"):
         task("loop")
+
+
+def test_scene_draws_the_state(acro):
+    q = acro.hanging_state(xA=0.3, theta=0.2)
+    desired = q[list(acro.controlled)] + 0.01
+    scene = SYSTEM.scene(q, desired, np.array([1.0, -24.0, -10.0, -10.0, 0.5]))
+    assert scene.links[0] == ((0.3, 0.0), (q[1], q[2]))  # the main cable from the climber
+    for link, P in zip(scene.links[1:3], acro.attachment_points(q)):  # the secondary cables
+        assert link[0] == (q[1], q[2]) and np.allclose(link[1], P, atol=1e-15)
+    assert scene.targets == ((desired[2], desired[3]),)  # the desired centre
+    assert [a[2] for a in scene.arrows] == [1.0, 0.5]  # climber force and fan thrust
+    assert "tilt +11.5 deg" in scene.label
 
 
 # ------------------------------------------------------------------ the reference
@@ -444,12 +486,14 @@ def _closed_loop(acro, traj, h):
     return err, force_err, unconverged
 
 
-@pytest.mark.expensive
 def test_closed_loop_tracks_the_transfer_first_order_in_h(acro, transfer):
-    """The tracking error and the input error halve with h (backward Euler is first order)."""
+    """The tracking error and the input error halve with h (backward Euler is first order).
+    Measured max output error 0.873, 0.438, 0.219 mm and max |u − u_ref| 0.241, 0.119, 0.059 N
+    at h = 0.02, 0.01, 0.005 s."""
     runs = {h: _closed_loop(acro, transfer, h) for h in (0.02, 0.01, 0.005)}
     assert all(r[2] == 0 for r in runs.values())
-    assert runs[0.01][0] <= 1e-3
+    assert runs[0.01][0] <= 6e-4
+    assert runs[0.01][1] <= 0.15
     for coarse, fine in ((0.02, 0.01), (0.01, 0.005)):
         for i in (0, 1):
             assert 1.7 <= runs[coarse][i] / runs[fine][i] <= 2.3

@@ -59,9 +59,11 @@ quantity the main winch sets directly. The orientation is given by the body poin
 the constraint zB − zG = d sin θ with θ = atan2(zB − zG, xB − xG) the body's tilt (positive when
 B is above G), so zB fixes θ uniquely within |θ| < 90° (xB > xG), the range the reference
 accepts (``MAX_TILT``). The alternatives were weighed: xC as the fifth output makes the inverse
-dynamics singular in the hanging pose (the connector's horizontal balance then holds no
-information about the main cable's tension), and the flat output (xC, zC, xG, zG, θ) — for which
-the whole system is differentially flat — does not contain the climber's position.
+dynamics singular in the hanging pose (with A above C the main cable's tension has no horizontal
+part, so the connector's horizontal balance cannot involve it: the 10 x 10 matrix the reference
+solves has condition 2e16 there, 15 with ℓ0), and the flat output (xC, zC, xG, zG, θ) — from which
+everything follows algebraically, as for the hoisting crane — does not contain the climber's
+position.
 
 Internal dynamics. With the five outputs fixed, one degree of freedom is left: the swing of the
 connector on its circle about A, ψ = atan2(xC − xA, −zC) (C = A + ℓ0 (sin ψ, −cos ψ)). The body's
@@ -427,7 +429,7 @@ class AcroboterModel(NatCoordModel):
         """ω [rad/s] of the internal dynamics linearised about the hanging equilibrium with the
         connector at zC and the centre at zG [m] (ℓ0 = −zC, h = zC − zG; module docstring)."""
         l0, h = -zC, zC - zG
-        mA, mC, mw0, m = (self.param(k) for k in ("m_A", "m_C", "m_w0", "m"))
+        mC, m = self.param("m_C"), self.param("m")
         return math.sqrt(self.param("g") * (m * l0 / h + m + mC) / (mC * l0))
 
     def hanging_state(
@@ -766,8 +768,9 @@ def internal_reference(
     = [F_A, W0, W1, W2, T] [N], ``lam`` (N, 4) [N/m], ``derived`` θ and ψ (rad, with rates and
     accelerations), ``residual`` = the largest of |M q̈ + Φ_qᵀλ − Q − H u| [N], |φ| [m²],
     |Φ_q q̇| [m²/s] and |Φ_q q̈ + Φ̇_q q̇| [m²/s²] on the samples (and at their midpoints if
-    ``midpoints``: the same checks between the samples), and ``extras`` with the cable tensions
-    t_i = λ_i ℓ_i (N, 3) [N] and the ODE step.
+    ``midpoints``: the same checks between the samples), ``iterations`` = the number of ODE
+    nodes integrated, and ``extras`` with the cable tensions t_i = λ_i ℓ_i (N, 3) [N] and the ODE
+    step [s].
 
     Raises ``ValueError`` if the path tilts the body beyond ``MAX_TILT``, slackens a cable
     (tension <= ``MIN_TENSION``), makes the inverse dynamics singular, is not finite, or if the
@@ -866,9 +869,11 @@ def _scene(q: np.ndarray, desired: np.ndarray, applied: np.ndarray) -> RenderSce
     xA, xC, zC, _, xG, zG, xB, zB = (float(v) for v in q[:8])
     d = math.hypot(xB - xG, zB - zG) or 1.0
     ex, ez = (xB - xG) / d, (zB - zG) / d
-    # the body drawn as the bar through its attachment points: 0.2 m either side of G, 5 cm up
-    P1 = (xG - 0.2 * ex - 0.05 * ez, zG - 0.2 * ez + 0.05 * ex)
-    P2 = (xG + 0.2 * ex - 0.05 * ez, zG + 0.2 * ez + 0.05 * ex)
+    # the body drawn as the bar through the default attachments (a = b = 0.15 m); the scene gets
+    # q only, and the secondary cables are drawn to that bar
+    a, b = 0.15, 0.15
+    P1 = (xG - a * ex - b * ez, zG - a * ez + b * ex)
+    P2 = (xG + a * ex - b * ez, zG + a * ez + b * ex)
     return RenderScene(
         bodies=((xA, 0.0, 0.3, 0.12),),
         masses=((xC, zC), (xG, zG)),
