@@ -38,7 +38,7 @@ def test_every_system_is_registered_with_every_version():
     for name in SYSTEMS:
         for env_id in REGISTRY[name].ids():
             assert env_id in registered, env_id
-    assert {"cartpole", "crane_hoist", "uav"} <= set(SYSTEMS)
+    assert {"cartpole", "crane_hoist", "uav", "elastic_shaft", "acroboter"} <= set(SYSTEMS)
 
 
 @pytest.mark.parametrize("env_id", IDS)

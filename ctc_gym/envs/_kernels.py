@@ -28,6 +28,12 @@ from .state import blocks, row
 
 # Bound per model by env_kernels().
 plant_step_f = ctrl_step_f = residuals_f = derived_f = None
+# The servo outputs in their general form (GENERAL): h(q), its Jacobian, the period of angular
+# outputs; LEVEL the general controller's level. Closed form: the outputs are q[CIDX].
+out_f = out_jac_f = None
+GENERAL = False
+LEVEL = 0
+PERIOD = np.zeros(0)
 
 TERM_NONE, TERM_NONFINITE, TERM_CONSTRAINT, TERM_TRACKING, TERM_BOUNDS = 0, 1, 2, 3, 4
 
@@ -50,13 +56,43 @@ class EnvKernels(NamedTuple):
 _CACHE: dict[tuple, EnvKernels] = {}
 
 
-def env_kernels(model_kernels, plant_k, ctrl_k, cidx: tuple[int, ...], n: int, m: int, d: int) -> EnvKernels:
+def env_kernels(
+    model_kernels,
+    plant_k,
+    ctrl_k,
+    cidx: tuple[int, ...],
+    n: int,
+    m: int,
+    d: int,
+    servo=None,
+    level: int = 0,
+    l: int = 0,  # noqa: E741
+) -> EnvKernels:
     """The environment kernels for one model with n coordinates, m constraints, controlled
     coordinates ``cidx`` and d derived quantities (specialised once per model kind; the sizes
-    are compile-time constants). Each kernel compiles (or loads from numba's cache) at its first
-    call: a single env never compiles the parallel :func:`step_chunks`."""
-    key = (id(model_kernels), id(plant_k), id(ctrl_k), n, m, d)
+    are compile-time constants). ``servo``: the :class:`ctc_gym.servo.ServoKernels` of outputs
+    in their general form (then ``ctrl_k`` is the general controller, at ``level``, for ``l``
+    outputs), or None.
+    Each kernel compiles (or loads from numba's cache) at its first call: a single env never
+    compiles the parallel :func:`step_chunks`."""
+    key = (id(model_kernels), id(plant_k), id(ctrl_k), n, m, d, id(servo), level)
     if key not in _CACHE:
+        if servo is None:
+            nl, nw, uoff, extra = len(cidx), n + m, n - len(cidx), {}
+        else:
+            from .. import servo as servo_mod
+
+            nl = l
+            nw, uoff = servo_mod.num_unknowns(n, m, nl, level), n
+            period = tuple(float(x) for x in servo.period) if servo.period else (0.0,) * nl
+            extra = {
+                "HOFF": servo_mod.workspace_shapes(n, m, nl)[0][0],
+                "out_f": servo.output,
+                "out_jac_f": servo.output_jac,
+                "GENERAL": True,
+                "LEVEL": level,
+                "PERIOD": np.array(period, dtype=np.float64),
+            }
         bindings = {
             "plant_step_f": plant_k.step,
             "residuals_f": plant_k.residuals,
@@ -64,11 +100,15 @@ def env_kernels(model_kernels, plant_k, ctrl_k, cidx: tuple[int, ...], n: int, m
             "derived_f": model_kernels.derived,
             "CIDX": np.array(cidx, dtype=np.int64),
             "N": n,
-            "NL": len(cidx),
-            "NW": n + m,
+            "NL": nl,
+            "NW": nw,
+            "NQP": n if servo is not None else n - nl,
+            "UOFF": uoff,
             "ND": d,
+            **extra,
         }
         module = sys.modules[__name__]
+        fns_out = () if servo is None else (servo.output, servo.output_jac)
         tag = source_tag(
             module,
             state,
@@ -76,11 +116,12 @@ def env_kernels(model_kernels, plant_k, ctrl_k, cidx: tuple[int, ...], n: int, m
             model_kernels.derived,
             plant_k.step,
             ctrl_k.step,
-            repr((tuple(cidx), n, m, d)),
+            *fns_out,
+            repr((tuple(cidx), n, m, d, bindings["NL"], level, servo is not None)),
         )
         fns = specialize(
             module,
-            ("observe_one", "step_one", "observe", "step_range", "step_chunks"),
+            ("_wrap", "observe_one", "step_one", "observe", "step_range", "step_chunks"),
             bindings,
             tag,
             parallel=("step_chunks",),
@@ -91,6 +132,17 @@ def env_kernels(model_kernels, plant_k, ctrl_k, cidx: tuple[int, ...], n: int, m
 
 CIDX = np.zeros(0, dtype=np.int64)
 N = NL = NW = ND = 0  # coordinates, controlled coordinates (= inputs), controller unknowns, derived
+NQP = UOFF = 0  # width of the controller's q/y memory; where u sits in its unknowns w
+HOFF = 0  # general servo: where h(q) and ∂h/∂q sit in a controller scratch slot (after its own)
+
+
+def _wrap(x, j):
+    """Output j's error x, wrapped into [−P/2, P/2) for an angular output of period P."""
+    if GENERAL:
+        per = PERIOD[j]
+        if per > 0.0:
+            return x - per * np.floor(x / per + 0.5)
+    return x
 
 
 def observe_one(b, sc, st, pl, ct, tk, ou, sw):
@@ -124,32 +176,59 @@ def observe_one(b, sc, st, pl, ct, tk, ou, sw):
     ydes = row(ct.ydes, b, n)
     if st.residual:
         w = row(ct.w, b, NW)
-        ctrl_step_f(
-            w,
-            row(ct.hist, b, 2 * NW + 1),
-            row(ct.qu_prev, b, n - nl),
-            row(ct.yu_prev, b, n - nl),
-            yc,
-            mq,
-            mv_,
-            st.pn,
-            st.minvn,
-            st.kp,
-            st.kd,
-            st.h,
-            st.tol_r,
-            st.tol_s,
-            st.maxit,
-            False,
-            qdes,
-            ydes,
-            row(ct.stats, b, 5),
-            row(sw.cws, sc, sw.kc),
-            sw.wm[sc, 1],
-            row(sw.ciws, sc, sw.kci),
-        )
+        if GENERAL:
+            ctrl_step_f(
+                w,
+                row(ct.hist, b, 2 * NW + 1),
+                row(ct.qu_prev, b, NQP),
+                row(ct.yu_prev, b, NQP),
+                LEVEL,
+                yc,
+                mq,
+                mv_,
+                st.pn,
+                st.minvn,
+                st.kp,
+                st.kd,
+                st.h,
+                st.tol_r,
+                st.tol_s,
+                st.maxit,
+                False,
+                qdes,
+                ydes,
+                row(ct.stats, b, 5),
+                row(sw.cws, sc, sw.kc),
+                sw.wm[sc, 1],
+                row(sw.ciws, sc, sw.kci),
+            )
+        else:
+            ctrl_step_f(
+                w,
+                row(ct.hist, b, 2 * NW + 1),
+                row(ct.qu_prev, b, NQP),
+                row(ct.yu_prev, b, NQP),
+                yc,
+                mq,
+                mv_,
+                st.pn,
+                st.minvn,
+                st.kp,
+                st.kd,
+                st.h,
+                st.tol_r,
+                st.tol_s,
+                st.maxit,
+                False,
+                qdes,
+                ydes,
+                row(ct.stats, b, 5),
+                row(sw.cws, sc, sw.kc),
+                sw.wm[sc, 1],
+                row(sw.ciws, sc, sw.kci),
+            )
         for j in range(nl):
-            uctc[j] = w[n - nl + j]
+            uctc[j] = w[UOFF + j]
     o = 0
     ob = row(ou.obs, b, ou.no)
     for i in range(n):
@@ -161,12 +240,28 @@ def observe_one(b, sc, st, pl, ct, tk, ou, sw):
     for j in range(3 * nl):
         ob[o] = rw[j]
         o += 1
-    for j in range(nl):
-        ob[o] = mq[CIDX[j]] - rw[j]
-        o += 1
-    for j in range(nl):
-        ob[o] = mv_[CIDX[j]] - rw[nl + j]
-        o += 1
+    if GENERAL:
+        cws = row(sw.cws, sc, sw.kc)
+        hq = cws[HOFF : HOFF + nl]
+        hj = cws[HOFF + nl : HOFF + nl + nl * n].reshape((nl, n))
+        out_f(mq, st.pn, hq)
+        out_jac_f(mq, st.pn, hj)
+        for j in range(nl):
+            ob[o] = _wrap(hq[j] - rw[j], j)
+            o += 1
+        for j in range(nl):
+            rate = 0.0
+            for i in range(n):
+                rate += hj[j, i] * mv_[i]
+            ob[o] = rate - rw[nl + j]
+            o += 1
+    else:
+        for j in range(nl):
+            ob[o] = mq[CIDX[j]] - rw[j]
+            o += 1
+        for j in range(nl):
+            ob[o] = mv_[CIDX[j]] - rw[nl + j]
+            o += 1
     der = row(ou.derived, b, ND)
     derived_f(mq, st.pn, der)
     for j in range(ND):
@@ -250,9 +345,21 @@ def step_one(b, sc, st, pl, ct, ac, tk, ou, sw):
     k = tk.kstep[b]
     rw = tk.tab[tk.pidx[b], min(k, st.nref)]
     track = 0.0
-    for j in range(nl):
-        e = (q[CIDX[j]] - rw[j]) / st.weights[3 + j]
-        track += e * e
+    worst = 0.0
+    if GENERAL:
+        hq = row(sw.cws, sc, sw.kc)[HOFF : HOFF + nl]
+        out_f(q, st.pn, hq)
+        for j in range(nl):
+            err = _wrap(hq[j] - rw[j], j)
+            e = err / st.weights[3 + j]
+            track += e * e
+            worst = max(worst, abs(err))
+    else:
+        for j in range(nl):
+            e = (q[CIDX[j]] - rw[j]) / st.weights[3 + j]
+            track += e * e
+        for j in range(nl):
+            worst = max(worst, abs(q[CIDX[j]] - rw[j]))
     der = row(ou.derived, b, nd)
     derived_f(q, p, der)
     swing = 0.0
@@ -268,9 +375,6 @@ def step_one(b, sc, st, pl, ct, ac, tk, ou, sw):
     rew[1] = -st.weights[1] * swing
     rew[2] = -st.weights[2] * effort
     code = TERM_NONE
-    worst = 0.0
-    for j in range(nl):
-        worst = max(worst, abs(q[CIDX[j]] - rw[j]))
     if not finite or not np.isfinite(pos_res) or not np.isfinite(track + swing):
         code = TERM_NONFINITE
         rew[0] = 0.0

@@ -8,6 +8,7 @@ from typing import Any
 import numba
 import numpy as np
 
+from .. import servo
 from ..controller import NUM_STATS, STAT_CONVERGED, STAT_ITERATIONS, STAT_RESIDUAL, controller_kernels
 from ..controller import history_size as ctrl_history_size
 from ..controller import workspace_shapes as ctrl_ws_shapes
@@ -89,14 +90,23 @@ class SimBatch:
         n, m, l = nom.n, nom.m, nom.l  # noqa: E741
         self.n, self.m, self.l = n, m, l
         self.d = len(nom.derived_names)
+        #: Whether the servo constraints are in their general form, and at which level.
+        self.general = opts.system.servo is not None
+        self.level = servo.LEVELS[opts.system.servo_level] if self.general else 0
         self._compile()
         B = num
         # Scratch of the plant and controller kernels: one slot per chunk of the parallel step
         # (see step_all), not one per env, so that a batch's working set stays in cache.
         S = self.scratch_slots = min(B, self.CHUNKS_PER_THREAD * numba.config.NUMBA_NUM_THREADS)
         pws, pwm = plant_ws_shapes(n, m, l)
-        cws, cwm = ctrl_ws_shapes(n, m, l)
-        nw = n + m
+        if self.general:  # the servo constraints in their general form (ctc_gym.servo)
+            cws, cwm = servo.workspace_shapes(n, m, l)
+            nw, nqp = servo.num_unknowns(n, m, l, self.level), n
+            hist, nciws = servo.history_size(n, m, l, self.level), n + 3 * l + m
+        else:
+            cws, cwm = ctrl_ws_shapes(n, m, l)
+            nw, nqp = n + m, n - l
+            hist, nciws = ctrl_history_size(n, m), n + m
         self.obs_dim = observation_size(opts)
         npar = pm.params.size
         dmax = max(opts.max_delay, 1)
@@ -108,9 +118,9 @@ class SimBatch:
             "v": n,
             "pp": npar,
             "w": nw,
-            "hist": ctrl_history_size(n, m),
-            "qu_prev": n - l,
-            "yu_prev": n - l,
+            "hist": hist,
+            "qu_prev": nqp,
+            "yu_prev": nqp,
             "qdes": n,
             "ydes": n,
             "stats": NUM_STATS,
@@ -129,7 +139,8 @@ class SimBatch:
             "derived": self.d,
             # Each slot padded by a cache line or more, so that threads never write to one line.
             "pws": pws[0] + state.PAD,
-            "cws": cws[0] + state.PAD,
+            # (a general servo's h(q) and ∂h/∂q after the controller's own part)
+            "cws": cws[0] + state.PAD + (l * (n + 1) if self.general else 0),
         }
         npre = opts.preview_offsets.size
         iw = {
@@ -141,7 +152,7 @@ class SimBatch:
             "ndelay": 1,
             "term": 1,
             "piws": m + state.PAD,
-            "ciws": nw + state.PAD,
+            "ciws": nciws + state.PAD,
         }
         lay = self._layout = state.make_layout(B, S, fw, iw)
         self._F = np.zeros(lay.nf)
@@ -256,9 +267,22 @@ class SimBatch:
         their first call, once per model kind, then from numba's cache)."""
         nom, pm = self.opts.nominal, self.opts.plant_model
         self.pk = plant_kernels(pm.kernels, pm.n, pm.m, pm.l)
-        self.ck = controller_kernels(nom.kernels, nom.controlled, nom.n, nom.m)
+        sv = self.opts.system.servo
+        if sv is not None:
+            self.ck = servo.servo_controller_kernels(nom.kernels, sv, nom.n, nom.m, nom.l)
+        else:
+            self.ck = controller_kernels(nom.kernels, nom.controlled, nom.n, nom.m)
         self.ek = K.env_kernels(
-            nom.kernels, self.pk, self.ck, nom.controlled, nom.n, nom.m, len(nom.derived_names)
+            nom.kernels,
+            self.pk,
+            self.ck,
+            nom.controlled,
+            nom.n,
+            nom.m,
+            len(nom.derived_names),
+            servo=sv,
+            level=self.level,
+            l=nom.l,
         )
 
     # ------------------------------------------------------------------ tables in one array
@@ -325,23 +349,43 @@ class SimBatch:
         yc = np.ascontiguousarray(np.stack([row[lay["pos"]], row[lay["vel"]], row[lay["acc"]]]))
         # The controller's memory starts from the measurement made consistent with its own model
         # (a plant with another rope length is measured off the model's constraint).
-        ok = self.ck.reset(
-            self.w[b],
-            self.w_prev[b],
-            self.qu_prev[b],
-            self.yu_prev[b],
-            mq,
-            mv,
-            yc,
-            self.pn,
-            self.minvn,
-            opts.h,
-            opts.tol_residual,
-            opts.max_iterations,
-            self._cws0,
-            self._cwm0,
-            self._ciws0,
-        )
+        if self.general:
+            ok = self.ck.reset(
+                self.w[b],
+                self.w_prev[b],
+                self.qu_prev[b],
+                self.yu_prev[b],
+                self.level,
+                mq,
+                mv,
+                yc,
+                self.pn,
+                self.minvn,
+                opts.h,
+                opts.tol_residual,
+                opts.max_iterations,
+                self._cws0,
+                self._cwm0,
+                self._ciws0,
+            )
+        else:
+            ok = self.ck.reset(
+                self.w[b],
+                self.w_prev[b],
+                self.qu_prev[b],
+                self.yu_prev[b],
+                mq,
+                mv,
+                yc,
+                self.pn,
+                self.minvn,
+                opts.h,
+                opts.tol_residual,
+                opts.max_iterations,
+                self._cws0,
+                self._cwm0,
+                self._ciws0,
+            )
         if ok < 0:
             raise RuntimeError("the controller cannot start from the initial measurement")
         self.stats[b] = 0.0

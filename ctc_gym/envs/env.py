@@ -18,7 +18,15 @@ from gymnasium import spaces
 from ..models.base import System
 from .batch import SimBatch
 from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory
-from .layout import info_block, info_columns, info_index, observation_slices, observation_space, table_columns
+from .layout import (
+    general_errors,
+    info_block,
+    info_columns,
+    info_index,
+    observation_slices,
+    observation_space,
+    table_columns,
+)
 
 
 class NatCoordEnv(gym.Env):
@@ -56,8 +64,10 @@ class NatCoordEnv(gym.Env):
         self._renderer = None
         self._pos_cols = table_columns(opts.nominal)["pos"]
         width, self._info_keys = info_index(opts)
+        first = dict(self._info_keys).get(f"{opts.system.outputs[0].name}_error")
+        self._err_col = first if opts.system.servo is not None else None
         self._info_row = np.empty((1, width))
-        errors, refs = info_columns(opts.nominal)
+        errors, refs = info_columns(opts.nominal, opts.system)
         fref = table_columns(opts.nominal)["force_ref"]
         self._info_args = (
             np.array([(c, col) for _, c, col in errors], dtype=np.int64).reshape(-1, 2),
@@ -131,6 +141,8 @@ class NatCoordEnv(gym.Env):
             sim.uctc if opts.residual else sim.uctc[:0],
             sim.stats,
         )
+        if self._err_col is not None:  # outputs that are not coordinates
+            general_errors(blk, opts, sim.q, sim._tab, sim.pidx, sim.kstep, self._err_col)
         row = blk[0]
         info: dict[str, Any] = {}
         for key, at in self._info_keys:

@@ -196,13 +196,17 @@ def info_index(opts: EnvOptions) -> tuple[int, list[tuple[str, int | slice]]]:
     return o, keys
 
 
-def info_columns(model: NatCoordModel) -> tuple[list, list]:
+def info_columns(model: NatCoordModel, system=None) -> tuple[list, list]:
     """Where the info's errors and references live in an episode-table row: ``(errors, refs)``
     with errors = [(key, coordinate index, desired column)] and refs = [(key, column)], in
-    :func:`info_fields` order."""
+    :func:`info_fields` order. For a ``system`` whose outputs are not coordinates (a general
+    servo) the errors' coordinate index is a placeholder: :func:`general_errors` writes them."""
     lay = table_columns(model)
     names = model.coordinate_names
-    errors = [(f"{names[c]}_error", c, lay["pos"].start + j) for j, c in enumerate(model.controlled)]
+    if system is not None and system.servo is not None:
+        errors = [(f"{q.name}_error", 0, lay["pos"].start + j) for j, q in enumerate(system.outputs)]
+    else:
+        errors = [(f"{names[c]}_error", c, lay["pos"].start + j) for j, c in enumerate(model.controlled)]
     refs = [(f"{names[j]}_ref", lay["q_ref"].start + j) for j in model.uncontrolled]
     refs += [(f"{d}_ref", lay["derived_ref"].start + j) for j, d in enumerate(model.derived_names)]
     return errors, refs
@@ -246,3 +250,17 @@ def info_block(out, h, kstep, nref, q, v, applied, cres, rew, tab, pidx, err, re
             for j in range(nl):
                 out[b, o + j] = uctc[b, j]
             out[b, o + nl] = stats[b, 1]
+
+
+def general_errors(blk: np.ndarray, opts: EnvOptions, q: np.ndarray, tab, pidx, kstep, col: int) -> None:
+    """The output errors h(q) − p of a system with a general servo, into columns ``col`` … of the
+    float info ``blk`` (B, K), wrapped for angular outputs; ``q`` (B, n) the true coordinates."""
+    model, servo = opts.nominal, opts.system.servo
+    period = np.asarray(servo.period if servo.period else (0.0,) * model.l, dtype=np.float64)
+    pos = table_columns(model)["pos"]
+    for b in range(q.shape[0]):
+        err = np.asarray(model.output(q[b]), dtype=np.float64).reshape(-1)
+        err = err - tab[pidx[b], min(int(kstep[b]), opts.steps), pos]
+        wrap = period > 0
+        err[wrap] -= period[wrap] * np.floor(err[wrap] / period[wrap] + 0.5)
+        blk[b, col : col + model.l] = err

@@ -16,7 +16,15 @@ from .._validation import bounded_int
 from ..models.base import System
 from .batch import SimBatch
 from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory
-from .layout import info_block, info_columns, info_index, observation_slices, observation_space, table_columns
+from .layout import (
+    general_errors,
+    info_block,
+    info_columns,
+    info_index,
+    observation_slices,
+    observation_space,
+    table_columns,
+)
 
 
 @njit(cache=True)
@@ -112,7 +120,7 @@ class NatCoordVectorEnv(VectorEnv):
         self._all_true = np.ones(self.num_envs, dtype=bool)
         self._all_true.setflags(write=False)
         self._clipped = np.zeros(self.num_envs, dtype=bool)
-        errors, refs = info_columns(opts.nominal)
+        errors, refs = info_columns(opts.nominal, opts.system)
         fref = table_columns(opts.nominal)["force_ref"]
         self._info_rows, self._info_keys = info_index(opts)
         self._masks: dict[tuple[bool, bool], dict[str, np.ndarray]] = {}
@@ -217,6 +225,9 @@ class NatCoordVectorEnv(VectorEnv):
             sim.uctc if self.options.residual else empty,
             sim.stats,
         )
+        if self.options.system.servo is not None:  # outputs that are not coordinates
+            col = dict(self._info_keys)[f"{self.options.system.outputs[0].name}_error"]
+            general_errors(blk, self.options, sim.q, sim._tab, sim.pidx, sim.kstep, col)
         info: dict[str, Any] = {key: blk[:, at] for key, at in self._info_keys}
         info["saturated"] = sim.sat.copy()
         if self.options.residual:

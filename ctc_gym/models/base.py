@@ -359,9 +359,7 @@ class System:
             model's ``controlled`` is empty); None: the outputs are the controlled coordinates.
         servo_level: how the general controller imposes them (``"position"`` or
             ``"velocity+acceleration"``, see :mod:`ctc_gym.servo`).
-        environments: whether the system has Gymnasium environments. The environments' compiled
-            step supports closed-form servo constraints only, so a system with a general
-            ``servo`` has its reproduce case and controller but no env ids yet.
+        environments: whether the system has Gymnasium environments (default True).
     """
 
     name: str

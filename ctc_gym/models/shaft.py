@@ -658,6 +658,5 @@ SYSTEM = register(
         scene=_scene,
         param_units=("kg m^2", "kg m^2", "N m/rad", "N m s/rad", "m"),
         servo=_servo(),
-        environments=False,
     )
 )
