@@ -265,7 +265,7 @@ def shipped_agents() -> list[str]:
 def rollout(env: gym.Env, policy, seed: int) -> EpisodeRecorder:
     """One deterministic episode; returns the recorder (metrics and time series)."""
     opts = env.unwrapped.options
-    rec = EpisodeRecorder(opts.h, opts.plant_model)
+    rec = EpisodeRecorder(opts.h, opts.plant_model, [q.name for q in opts.system.outputs])
     obs, info = env.reset(seed=seed)
     rec.start(info)
     if hasattr(policy, "on_reset"):

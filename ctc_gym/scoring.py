@@ -8,7 +8,8 @@ metric                         definition
 =============================  ======================================================
 ``rms_x2_error_mm``            RMS of x2 − x2ᵈ, millimetres — **the primary score**
 ``rms_output_error_mm``        RMS of the norm of the output errors (= the primary score for one
-                               output; the primary score of a system without an x2 output)
+                               output; the primary score of a system without an x2 output), in
+                               thousandths of the outputs' unit: mm, or mrad for an angle
 ``max_output_error_mm``        max of that norm
 ``max_x2_error_mm``            max |x2 − x2ᵈ|
 ``rms_x1_error_mm``            RMS of x1 − x1ᵃⁿ (cart against the analytical cart path)
@@ -167,11 +168,12 @@ class EpisodeRecorder:
     coordinate's error is also kept as ``x2_error`` in :meth:`series` for plots.
     """
 
-    def __init__(self, h: float, model: Any) -> None:
+    def __init__(self, h: float, model: Any, outputs: list[str] | None = None) -> None:
         self.h = h
         self.model = model
         names = model.coordinate_names
-        self._ctrl = [names[c] for c in model.controlled]
+        # the outputs' names (``<name>_error`` in info): the controlled coordinates by default
+        self._ctrl = list(outputs) if outputs is not None else [names[c] for c in model.controlled]
         self._unc = [(names[j], j) for j in model.uncontrolled]
         self._angles = list(model.derived_names)
         self.rows: list[dict[str, Any]] = []
@@ -216,12 +218,13 @@ class EpisodeRecorder:
         fref = np.array([r["force_ref"] for r in self.rows]).reshape(T, -1)
         # The force applied over [t − h, t] is compared with the reference force at t − h.
         fref_prev = np.vstack([self._first_force_ref.reshape(1, -1), fref[:-1]]) if T else fref
-        errors = {c: np.array([r[f"err_{c}"] for r in self.rows]) for c in self._ctrl}
+        out_err = {c: np.array([r[f"err_{c}"] for r in self.rows]) for c in self._ctrl}
+        coords = set(self.model.coordinate_names)
+        errors = {c: e for c, e in out_err.items() if c in coords}  # positions [m]
         errors.update({u: np.array([r[f"err_{u}"] for r in self.rows]) for u, _ in self._unc})
         angles = {d: np.array([r[f"ang_{d}"] for r in self.rows]) for d in self._angles}
-        outputs = (
-            np.linalg.norm(np.stack([errors[c] for c in self._ctrl], axis=1), axis=1) if T else np.zeros(0)
-        )
+        angles.update({c: e for c, e in out_err.items() if c not in coords})  # angular outputs [rad]
+        outputs = np.linalg.norm(np.stack(list(out_err.values()), axis=1), axis=1) if T else np.zeros(0)
         out = general_metrics(
             self.h,
             errors,

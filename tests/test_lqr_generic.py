@@ -18,6 +18,9 @@ SYSTEMS = sorted(REGISTRY)
 #: (seed 0, h = 0.01 s): cart-pole 0.093 mm (x2), crane 0.023 / 0.031 mm (x2, z2), quadrotor
 #: 0.073 / 0.030 mm (xG, zG); the computed-torque controller leaves 0.3-1 mm on these tasks.
 MAX_OUTPUT_ERROR = 0.5e-3
+#: The same for an angular output [rad] (the elastic shaft's rotor angle: measured 1.55 mrad over
+#: its quarter turn, against 2.6 mrad for the computed-torque controller).
+MAX_ANGLE_ERROR = 2.0e-3
 #: Largest |ẋ| (SI units) at the linearisation point, the reference's start: the tasks start at
 #: rest up to the tails of their arctan moves (measured 0.006-0.012).
 MAX_REST_RESIDUAL = 0.05
@@ -52,7 +55,8 @@ def test_generic_lqr_tracks_the_default_task(system_env):
         if terminated or truncated:
             break
     assert not terminated and steps == opts.steps
-    assert np.all(worst < MAX_OUTPUT_ERROR), f"{sys_.name}: max |output error| {worst} m"
+    bound = np.array([MAX_ANGLE_ERROR if q.unit == "rad" else MAX_OUTPUT_ERROR for q in sys_.outputs])
+    assert np.all(worst < bound), f"{sys_.name}: max |output error| {worst}"
 
 
 def test_linearisation_matches_a_plant_step(system_env):
@@ -87,11 +91,16 @@ def test_linearisation_matches_a_plant_step(system_env):
 
 
 def test_partition_keeps_the_outputs_independent(system_env):
-    """The dependent coordinates are uncontrolled ones here, so C selects the outputs."""
+    """The dependent coordinates are uncontrolled ones here, so C selects the outputs (for an
+    output that is not a coordinate, C is its Jacobian in the independent coordinates)."""
     sys_, env, pol = system_env
     model = env.unwrapped.options.nominal
     part = pol.partition
     assert len(part.independent) == model.n - model.m
+    if sys_.servo is not None:
+        assert pol.linear.C.shape[0] == model.l and np.all(np.isfinite(pol.linear.C))
+        assert np.linalg.matrix_rank(pol.linear.C) == model.l
+        return
     assert set(part.dependent) <= set(model.uncontrolled)
     cols = [part.independent.index(c) for c in model.controlled]
     np.testing.assert_allclose(pol.linear.C[:, cols], np.eye(model.l), atol=1e-8)
