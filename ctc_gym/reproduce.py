@@ -154,6 +154,34 @@ def simulate(config: Config, epsilon_reference: bool = False) -> CaseResult:
     return CaseResult(config=config, columns=cols, metrics=metrics)
 
 
+def conventions(config: Config) -> dict[str, Any]:
+    """What a case's CSV columns mean, for someone checking them with their own model: the
+    coordinates, inputs and outputs with their units, the derived quantities, the CSV's column
+    naming, and the model's own description of its signs and angle definitions (its module
+    docstring)."""
+    import inspect
+    import sys as _sys
+
+    from .models import REGISTRY
+
+    system = REGISTRY[config.system]
+    m = system.model
+    return {
+        "system": system.name,
+        "coordinates": [[c, u] for c, u in zip(m.coordinate_names, m.coordinate_units)],
+        "inputs": [[c, u] for c, u in zip(m.input_names, m.input_units)],
+        "outputs": [[q.name, q.unit, q.meaning] for q in system.outputs],
+        "derived": [[q.name, q.unit, q.meaning] for q in system.derived],
+        "columns": (
+            "t [s]; <c>: the simulated coordinate at t_k; <c>d: the controller's desired value; "
+            "<c>an: the exact analytical reference; <u>_cmd: the input the controller commands at t_k; "
+            "<u>_applied: the input applied over [t_k, t_k + h] (after saturation); lambda*: "
+            "Lagrange multipliers; derived quantities likewise (sim, d, an)"
+        ),
+        "model": inspect.getdoc(_sys.modules[m.__module__]) or "",
+    }
+
+
 def _output_names(config: Config) -> tuple[str, ...]:
     """The names of the system's outputs (its controlled coordinates, or its general servo's)."""
     from .models import REGISTRY
@@ -300,7 +328,10 @@ def reproduce(configs: list[Config], out: str | os.PathLike, figures: bool = Tru
     t0 = time.perf_counter()
     results = [simulate(cfg, epsilon_reference=figures) for cfg in configs]
     payload = {
-        "cases": {r.config.name: {"config": r.config.to_dict(), **r.metrics} for r in results},
+        "cases": {
+            r.config.name: {"config": r.config.to_dict(), "conventions": conventions(r.config), **r.metrics}
+            for r in results
+        },
         "total_wall_time_s": time.perf_counter() - t0,
     }
     files = [f"{n}.csv" for n in names] + ([f"{n}.png" for n in names] if figures else [])

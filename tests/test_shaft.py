@@ -349,3 +349,33 @@ def test_prefix_and_replace():
     assert m.param("c") == 0.05 and m.param("J1") == 0.01
     with pytest.raises(ValueError, match="unknown elastic-shaft parameter"):
         m.replace(mass=1.0)
+
+
+def test_closed_loop_tracking_error_shrinks_linearly_with_h():
+    """The general-servo controller (velocity+acceleration level) on the default quarter turn:
+    the rotor angle's largest error halves with the control period."""
+    from ctc_gym.plant import Plant
+    from ctc_gym.servo import GeneralServoController, angle_servo
+
+    model = ElasticShaftModel()
+    traj = model.trajectory_from_dict({})
+    worst = []
+    for h in (0.02, 0.01, 0.005):
+        t = traj.time_grid(h)
+        ref = model.analytical_reference(traj, t)
+        des = traj(t, 2).reshape(3, 1, -1)
+        ctrl = GeneralServoController(
+            model, angle_servo(-1, -1, 2, 3), h=h, servo_level="velocity+acceleration"
+        )
+        plant = Plant(model, h=h)
+        plant.reset(ref.q[0], ref.qdot[0])
+        ctrl.reset(plant.q, plant.qdot, des[:, :, 0])
+        err = 0.0
+        for k in range(t.size - 1):
+            plant.step(ctrl.step(plant.q, plant.qdot, des[:, :, k]))
+            assert ctrl.converged
+            err = max(err, abs(float(model.output(plant.q)[0]) - des[0, 0, k + 1]))
+        worst.append(err)
+    assert worst[1] < 3e-3  # 2.64 mrad at h = 10 ms
+    for coarse, fine in zip(worst, worst[1:]):
+        assert 1.7 < coarse / fine < 2.3, worst
