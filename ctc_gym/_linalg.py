@@ -126,6 +126,8 @@ def solve_inplace(a: np.ndarray, b: np.ndarray, piv: np.ndarray, n: int = -1) ->
     ``n``: the size, as in :func:`lu_factor`."""
     if n < 0:
         n = a.shape[0]
+    if n == 0:  # an empty system (a model without constraints): nothing to solve
+        return True
     if n == 1:
         if not abs(a[0, 0]) > 0.0:
             return False
