@@ -111,7 +111,7 @@ def bench_reset_randomized(repeats: int) -> float:
 
 
 def env_table(quick: bool) -> list[str]:
-    """The environment benchmark (issue #3) as Markdown rows."""
+    """The environment benchmark as Markdown rows."""
     from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
     from ctc_gym.envs.vector import CartPoleNatCoordVectorEnv

@@ -1,4 +1,4 @@
-"""The hoisting crane through the same controller, plant and reproduce code (issue 5)."""
+"""The hoisting crane through the same controller, plant and reproduce code."""
 
 import numpy as np
 import pytest
