@@ -253,3 +253,19 @@ def test_bad_force_bounds_are_refused_naming_the_field(limit, message):
     with pytest.raises(ValueError) as err:
         gym.make("ctc_gym:PlanarQuadrotorNatCoord-v1", force_limit=limit)
     assert message in str(err.value)
+
+
+@pytest.mark.parametrize("name", SYSTEMS)
+def test_every_system_renders_an_rgb_frame(name, monkeypatch):
+    pytest.importorskip("pygame")
+    monkeypatch.setenv("SDL_VIDEODRIVER", "dummy")
+    system = REGISTRY[name]
+    env = gym.make(f"ctc_gym:{system.env_name(True)}-v1", render_mode="rgb_array")
+    env.reset(seed=0)
+    first = env.render()
+    for _ in range(20):
+        env.step(np.full(env.action_space.shape, 0.5, dtype=np.float32))
+    frame = env.render()
+    assert frame.shape == (400, 600, 3) and frame.dtype == np.uint8
+    assert frame.std() > 0 and not np.array_equal(frame, first)  # something is drawn, and it moves
+    env.close()
