@@ -43,8 +43,8 @@ def main(argv: list[str] | None = None) -> int:
         "--config",
         action="append",
         metavar="FILE|CASE",
-        help="case config: a YAML file or a bundled case (paper, paper_saturated, crane_hoist); "
-        "repeatable; default: both paper cases",
+        help="case config: a YAML file or a bundled case (paper, paper_saturated, crane_hoist, uav, "
+        "shaft, shaft_saturated, acroboter); repeatable; default: both paper cases",
     )
     rep.add_argument(
         "--out",

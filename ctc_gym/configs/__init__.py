@@ -1,7 +1,9 @@
 """The bundled run configs, shipped inside the package (read with :mod:`importlib.resources`).
 
 Cases (``Config`` YAMLs, see :mod:`ctc_gym.config`): ``paper`` (Fig. 3, unbounded force),
-``paper_saturated`` (Fig. 4, |F1| <= 0.3554 N) and ``crane_hoist`` (the hoisting gantry crane).
+``paper_saturated`` (Fig. 4, |F1| <= 0.3554 N), ``crane_hoist`` (the hoisting gantry crane),
+``uav`` (the planar quadrotor), ``shaft`` and ``shaft_saturated`` (the elastic shaft) and
+``acroboter`` (the planar ACROBOTER); :func:`case_names` lists them.
 Scenarios (``scenarios/<name>.yaml``, each the keyword arguments of ``gymnasium.make``):
 ``paper``, ``paper_saturated``, ``payload_heavy``, ``friction``, ``random_moves``, ``hard``, ...
 
