@@ -658,7 +658,52 @@ def reset(w, w_prev, qu_prev, yu_prev, qm, vm, yc, p, minv, h, tol, max_iter, ws
     return it
 
 
-class ComputedTorqueController:
+class LastStepMixin:
+    """What both controllers report about their last control step (this one and
+    :class:`ctc_gym.servo.GeneralServoController`): they keep its desired state in ``_qdes``,
+    ``_ydes`` (n,) and its Newton statistics in ``_stats`` (``STAT_*``)."""
+
+    _qdes: np.ndarray
+    _ydes: np.ndarray
+    _stats: np.ndarray
+
+    @property
+    def q_des(self) -> np.ndarray:
+        """Desired coordinates qᵈ (n,) [m] at the last step's instant."""
+        return self._qdes.copy()
+
+    @property
+    def qdot_des(self) -> np.ndarray:
+        """Desired velocities yᵈ (n,) [m/s] at the last step's instant."""
+        return self._ydes.copy()
+
+    @property
+    def iterations(self) -> int:
+        """Newton iterations of the last step."""
+        return int(self._stats[STAT_ITERATIONS])
+
+    @property
+    def residual(self) -> float:
+        """max|F| of the (reduced) Newton system at the returned solution of the last step."""
+        return float(self._stats[STAT_RESIDUAL])
+
+    @property
+    def condition(self) -> float:
+        """1-norm condition number of the last factorised (reduced) Jacobian; inf if SVD was used."""
+        return float(self._stats[STAT_COND])
+
+    @property
+    def converged(self) -> bool:
+        """Whether Newton met both tolerances in the last step."""
+        return bool(self._stats[STAT_CONVERGED])
+
+    @property
+    def svd_used(self) -> bool:
+        """Whether the LU factorisation failed and the SVD fallback solved a Newton step."""
+        return bool(self._stats[STAT_SVD])
+
+
+class ComputedTorqueController(LastStepMixin):
     """Backward-Euler computed-torque controller for an under-actuated natural-coordinate model.
 
     Args:
@@ -827,41 +872,6 @@ class ComputedTorqueController:
     def lam(self) -> np.ndarray:
         """Desired Lagrange multipliers λ (m,) of the last step [N/m for the cart-pole]."""
         return self._w[self.model.n :].copy()
-
-    @property
-    def q_des(self) -> np.ndarray:
-        """Desired coordinates qᵈ (n,) [m] at the last step's instant."""
-        return self._qdes.copy()
-
-    @property
-    def qdot_des(self) -> np.ndarray:
-        """Desired velocities yᵈ (n,) [m/s] at the last step's instant."""
-        return self._ydes.copy()
-
-    @property
-    def iterations(self) -> int:
-        """Newton iterations of the last step."""
-        return int(self._stats[STAT_ITERATIONS])
-
-    @property
-    def residual(self) -> float:
-        """max|F| at the returned solution of the last step."""
-        return float(self._stats[STAT_RESIDUAL])
-
-    @property
-    def condition(self) -> float:
-        """1-norm condition number of the last factorised (reduced) Jacobian; inf if SVD was used."""
-        return float(self._stats[STAT_COND])
-
-    @property
-    def converged(self) -> bool:
-        """Whether Newton met both tolerances in the last step."""
-        return bool(self._stats[STAT_CONVERGED])
-
-    @property
-    def svd_used(self) -> bool:
-        """Whether the LU factorisation failed and the SVD fallback solved a Newton step."""
-        return bool(self._stats[STAT_SVD])
 
     # ------------------------------------------------------------------ eqs. (20)-(21) as printed
     def unknowns(self) -> np.ndarray:

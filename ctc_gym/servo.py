@@ -129,7 +129,15 @@ from . import _linalg
 from ._jit import source_tag, specialize
 from ._linalg import copy_into, lu_factor, lu_solve, norm1, svd_solve, take
 from ._validation import gain_matrix, positive, positive_int
-from .controller import NUM_STATS, STAT_COND, STAT_CONVERGED, STAT_ITERATIONS, STAT_RESIDUAL, STAT_SVD
+from .controller import (
+    NUM_STATS,
+    STAT_COND,
+    STAT_CONVERGED,
+    STAT_ITERATIONS,
+    STAT_RESIDUAL,
+    STAT_SVD,
+    LastStepMixin,
+)
 from .models.base import ModelKernels, NatCoordModel
 
 __all__ = [
@@ -1112,7 +1120,7 @@ def _metric_system(q, p, minv, cq, wg, a, jac, hq, piv):
 
 
 # ---------------------------------------------------------------------------- the Python class
-class GeneralServoController:
+class GeneralServoController(LastStepMixin):
     """Backward-Euler computed-torque controller with general servo constraints h(q) = p(t).
 
     Args:
@@ -1322,41 +1330,6 @@ class GeneralServoController:
         position mode."""
         n, l, m = self.model.n, self.model.l, self.model.m  # noqa: E741
         return self._w[n + l + m :].reshape(2, -1).copy()
-
-    @property
-    def q_des(self) -> np.ndarray:
-        """Desired coordinates qᵈ (n,) [m] at the last step's instant."""
-        return self._qdes.copy()
-
-    @property
-    def qdot_des(self) -> np.ndarray:
-        """Desired velocities yᵈ (n,) [m/s] at the last step's instant."""
-        return self._ydes.copy()
-
-    @property
-    def iterations(self) -> int:
-        """Newton iterations of the last step."""
-        return int(self._stats[STAT_ITERATIONS])
-
-    @property
-    def residual(self) -> float:
-        """max|F| of the reduced system at the returned solution of the last step."""
-        return float(self._stats[STAT_RESIDUAL])
-
-    @property
-    def condition(self) -> float:
-        """1-norm condition number of the last factorised reduced Jacobian; inf if SVD was used."""
-        return float(self._stats[STAT_COND])
-
-    @property
-    def converged(self) -> bool:
-        """Whether Newton met both tolerances in the last step."""
-        return bool(self._stats[STAT_CONVERGED])
-
-    @property
-    def svd_used(self) -> bool:
-        """Whether the LU factorisation failed and the SVD fallback solved a Newton step."""
-        return bool(self._stats[STAT_SVD])
 
     @property
     def num_unknowns(self) -> int:
