@@ -88,6 +88,7 @@ _RUN_KEYS = {
     "validation",
     "reward",
     "reward_scale",
+    "residual_penalty",
 }
 #: The zoo's action noise (off-policy algorithms): turned into SB3's ``action_noise`` object.
 _NOISE_KEYS = {"noise_type", "noise_std"}
@@ -132,14 +133,22 @@ _SB3_KEYS = {
     | _NOISE_KEYS,
 }
 #: The extras of the ``ctc_gym`` block (``scenarios`` aside).
-_EXTRA_KEYS = {"eval_freq", "eval_episodes", "checkpoint_freq", "validation", "reward", "reward_scale"}
+_EXTRA_KEYS = {
+    "eval_freq",
+    "eval_episodes",
+    "checkpoint_freq",
+    "validation",
+    "reward",
+    "reward_scale",
+    "residual_penalty",
+}
 #: Training rewards: the environment's, or the log tracking reward (:class:`LogTrackingReward`).
 _REWARDS = ("env", "log_tracking")
 #: Validation scores: the primary metric itself, or its ratio to the controller's on the same
 #: episode (mean over the episodes; 1 = as good as the controller), for randomised scenarios where
 #: episodes differ by orders of magnitude in difficulty.
 _VALIDATIONS = ("absolute", "relative")
-_NORMALIZE_KEYS = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "epsilon"}
+_NORMALIZE_KEYS = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "epsilon", "symlog"}
 _POLICIES = ("MlpPolicy",)
 _NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
 
@@ -241,7 +250,7 @@ def _normalize(v: Any) -> str | None:
     if isinstance(v, bool):
         return None
     if isinstance(v, dict) and set(v) <= _NORMALIZE_KEYS:
-        flags = all(isinstance(v.get(k, True), bool) for k in ("norm_obs", "norm_reward"))
+        flags = all(isinstance(v.get(k, True), bool) for k in ("norm_obs", "norm_reward", "symlog"))
         reals = all(_is_real(v[k]) and v[k] > 0 for k in ("clip_obs", "clip_reward", "epsilon") if k in v)
         if flags and reals:
             return None
@@ -264,6 +273,7 @@ _CHECKS: dict[str, Callable[[Any], str | None]] = {
     "validation": lambda v: None if v in _VALIDATIONS else f"one of {', '.join(_VALIDATIONS)}",
     "reward": lambda v: None if v in _REWARDS else f"one of {', '.join(_REWARDS)}",
     "reward_scale": _real(1e-6, 1.0),
+    "residual_penalty": _real(0.0, 1e3),
     "env_kwargs": _mapping,
     "policy_kwargs": _mapping,
     "n_steps": _int(1),
@@ -417,7 +427,10 @@ class _Trainer:
         if self.hp.get("reward", "env") == "log_tracking":
             from ctc_gym.sb3 import LogTrackingReward
 
-            venv = LogTrackingReward(venv, float(self.hp.get("reward_scale", 5e-4)))
+            penalty = self.hp.get("residual_penalty")
+            venv = LogTrackingReward(
+                venv, float(self.hp.get("reward_scale", 5e-4)), None if penalty is None else float(penalty)
+            )
         return venv
 
     def action_noise(self, n_actions: int = 1):
@@ -524,8 +537,13 @@ class _Trainer:
             self.resumed_from = int(model.num_timesteps)
         else:
             on = bool(norm)
-            norm_kwargs = norm if isinstance(norm, dict) else {"norm_obs": on, "norm_reward": on}
-            vecnorm = VecNormalize(venv, gamma=float(hp.get("gamma", 0.99)), **norm_kwargs)
+            norm_kwargs = dict(norm) if isinstance(norm, dict) else {"norm_obs": on, "norm_reward": on}
+            if norm_kwargs.pop("symlog", False):
+                from ctc_gym.sb3 import SymlogVecNormalize
+
+                vecnorm = SymlogVecNormalize(venv, gamma=float(hp.get("gamma", 0.99)), **norm_kwargs)
+            else:
+                vecnorm = VecNormalize(venv, gamma=float(hp.get("gamma", 0.99)), **norm_kwargs)
             model = self.build(vecnorm)
         ckpt_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "config.yml", yaml.safe_dump(hp, sort_keys=True))

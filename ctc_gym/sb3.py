@@ -19,6 +19,8 @@ import gymnasium as gym
 import numpy as np
 from gymnasium.wrappers import OrderEnforcing
 from stable_baselines3.common.monitor import Monitor
+from stable_baselines3.common.running_mean_std import RunningMeanStd
+from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvWrapper
 
 from .envs.vector import NatCoordVectorEnv
@@ -200,14 +202,28 @@ class LogTrackingReward(VecEnvWrapper):
     an unsaturated one (tenths of a millimetre): an agent then learns the saturated episodes only
     and is free to do harm in the others. The logarithm weighs a relative improvement alike at
     every scale. Wrap the training env only; validation and evaluation keep the env's reward.
+
+    ``residual_penalty`` w replaces the environment's effort term (which weighs the whole applied
+    force, the controller's included: under sensor noise that is tens of newtons the agent cannot
+    change) by −w Σ aᵢ², on the agent's own action a ∈ [−1, 1]: a pull towards the controller alone.
     """
 
-    def __init__(self, venv: VecEnv, scale: float = 5e-4) -> None:
+    def __init__(self, venv: VecEnv, scale: float = 5e-4, residual_penalty: float | None = None) -> None:
         if not (isinstance(scale, (int, float)) and 1e-6 <= scale <= 1.0):
             raise ValueError(f"scale must be in [1e-06, 1] m; got {scale!r}")
+        if residual_penalty is not None and not (
+            isinstance(residual_penalty, (int, float)) and 0.0 <= residual_penalty <= 1e3
+        ):
+            raise ValueError(f"residual_penalty must be in [0, 1000] or None; got {residual_penalty!r}")
         super().__init__(venv)
         self.scale = float(scale)
+        self.residual_penalty = None if residual_penalty is None else float(residual_penalty)
         self._keys: list[str] | None = None
+        self._actions = np.zeros((venv.num_envs, 1))
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1)
+        self.venv.step_async(actions)
 
     def reset(self) -> np.ndarray:
         return self.venv.reset()
@@ -219,5 +235,77 @@ class LogTrackingReward(VecEnvWrapper):
         rew = np.array(rew, dtype=np.float32)
         for i, info in enumerate(infos):
             errs = np.array([info[k] for k in self._keys], dtype=np.float64) / self.scale
-            rew[i] = -float(np.sum(np.log1p(errs * errs))) + float(info["reward_effort"])
+            if self.residual_penalty is None:
+                effort = float(info["reward_effort"])
+            else:
+                effort = -self.residual_penalty * float(np.sum(self._actions[i] ** 2))
+            rew[i] = -float(np.sum(np.log1p(errs * errs))) + effort
         return obs, rew, done, infos
+
+
+#: Typical magnitudes of an observation entry by its unit, for :class:`SymlogVecNormalize`: a
+#: millimetre, a milliradian, a tenth of a newton (a hundredth of a newton-metre); each "/s"
+#: multiplies by ten (a millimetre error changing at a centimetre per second).
+UNIT_SCALES = {"m": 1e-3, "rad": 1e-3, "N": 0.1, "N·m": 0.01, "1": 1.0}
+
+
+def unit_scale(unit: str) -> float:
+    """The :data:`UNIT_SCALES` magnitude of ``unit`` (``"m/s^2"`` → 0.1); 1 for other units."""
+    base, _, rest = unit.partition("/")
+    if base not in UNIT_SCALES:
+        return 1.0
+    power = {"": 0, "s": 1, "s^2": 2}.get(rest)
+    return UNIT_SCALES[base] * 10.0**power if power is not None else 1.0
+
+
+def observation_scales(venv: VecEnv) -> np.ndarray:
+    """Per-entry scales [their units] of a :class:`NativeVecEnv`'s observation, from its layout."""
+    from .envs.layout import observation_labels
+
+    inner = venv
+    while not isinstance(inner, NativeVecEnv):
+        inner = inner.venv
+    return np.array([unit_scale(u) for _, u in observation_labels(inner.venv.options)])
+
+
+def symlog(x: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """sign(x) · log(1 + |x| / s), entry by entry: linear within the scale, logarithmic beyond."""
+    return np.sign(x) * np.log1p(np.abs(x) / scales)
+
+
+class _SymlogStats(RunningMeanStd):
+    """Running mean and variance of symlog(x) (what :class:`SymlogVecNormalize` normalises)."""
+
+    def __init__(self, scales: np.ndarray, epsilon: float = 1e-4) -> None:
+        super().__init__(epsilon=epsilon, shape=scales.shape)
+        self.scales = scales
+
+    def update(self, arr: np.ndarray) -> None:
+        super().update(symlog(np.asarray(arr, dtype=np.float64), self.scales))
+
+
+class SymlogVecNormalize(VecNormalize):
+    """SB3's ``VecNormalize`` of y = symlog(x, s) instead of x (``scales`` s, one per entry; by
+    default :func:`observation_scales`).
+
+    Why: under sensor noise drawn per episode the controller's force and the measured rates of a
+    noisy episode are 10²–10³ times those of a clean one. Running statistics of x are then set by
+    the noisy episodes and squash the clean ones to a constant; those of symlog(x) are not. The
+    statistics, the scales and the transform pickle with the object (``save``/``load`` as
+    ``VecNormalize``), so an agent's ``vecnormalize.pkl`` applies it wherever it is loaded.
+    """
+
+    def __init__(self, venv: VecEnv, scales: np.ndarray | None = None, **kwargs: Any) -> None:
+        super().__init__(venv, **kwargs)
+        scales = observation_scales(venv) if scales is None else np.asarray(scales, dtype=np.float64)
+        if scales.shape != self.observation_space.shape or not np.all(scales > 0):
+            raise ValueError(f"scales must be {self.observation_space.shape} positive numbers; got {scales}")
+        self.scales = scales
+        self.obs_rms = _SymlogStats(scales)
+
+    def _normalize_obs(self, obs: np.ndarray, obs_rms: RunningMeanStd) -> np.ndarray:
+        return super()._normalize_obs(symlog(obs, self.scales), obs_rms)
+
+    def _unnormalize_obs(self, obs: np.ndarray, obs_rms: RunningMeanStd) -> np.ndarray:
+        y = super()._unnormalize_obs(obs, obs_rms)
+        return np.sign(y) * np.expm1(np.abs(y)) * self.scales

@@ -9,12 +9,14 @@ from the system's declaration (:mod:`ctc_gym.envs.manual`). They hold no code of
 from __future__ import annotations
 
 import math
+import operator
 from typing import Any
 
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ..controller import STAT_CONVERGED, STAT_ITERATIONS
 from ..models.base import System
 from .batch import SimBatch
 from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory
@@ -64,9 +66,15 @@ class NatCoordEnv(gym.Env):
         self._renderer = None
         self._pos_cols = table_columns(opts.nominal)["pos"]
         width, self._info_keys = info_index(opts)
+        self._info_args_now: tuple | None = None
+        self._steps = opts.steps
         first = dict(self._info_keys).get(f"{opts.system.outputs[0].name}_error")
         self._err_col = first if opts.system.servo is not None else None
         self._info_row = np.empty((1, width))
+        scalars = [(k, at) for k, at in self._info_keys if isinstance(at, int)]
+        self._info_names = [k for k, _ in scalars]
+        self._info_pick = operator.itemgetter(*[at for _, at in scalars])
+        self._info_views = self._views()
         errors, refs = info_columns(opts.nominal, opts.system)
         fref = table_columns(opts.nominal)["force_ref"]
         self._info_args = (
@@ -74,6 +82,20 @@ class NatCoordEnv(gym.Env):
             np.array([col for _, col in refs], dtype=np.int64),
             np.arange(fref.start, fref.stop, dtype=np.int64),
         )
+
+    def _views(self) -> list[tuple[str, np.ndarray]]:
+        """The array-valued info entries as views of the info row (copied into each info)."""
+        return [(k, self._info_row[0, at]) for k, at in self._info_keys if not isinstance(at, int)]
+
+    def __getstate__(self) -> dict[str, Any]:
+        # Views and cached kernel arguments do not survive a copy (a pickled view is a new array).
+        state = dict(self.__dict__, _info_args_now=None)
+        del state["_info_views"]
+        return state
+
+    def __setstate__(self, state: dict[str, Any]) -> None:
+        self.__dict__.update(state)
+        self._info_views = self._views()
 
     @property
     def system(self) -> System:
@@ -92,27 +114,30 @@ class NatCoordEnv(gym.Env):
     def step(self, action):
         sim = self._sim
         l = sim.l  # noqa: E741
-        if l == 1 and isinstance(action, (float, int, np.floating, np.integer)):
-            vals: tuple[float, ...] = (float(action),)
+        if type(action) is np.ndarray and action.shape == (l,) and action.dtype.kind == "f":
+            vals = action.tolist()  # the common case, without a copy
+        elif l == 1 and isinstance(action, (float, int, np.floating, np.integer)):
+            vals = [float(action)]
         else:
             arr = real_array("action", action)
             if arr.size != l:
                 raise ValueError(f"action must have shape ({l},); got shape {arr.shape}")
-            vals = tuple(float(x) for x in arr.reshape(-1))
+            vals = arr.reshape(-1).tolist()
         clipped = False
+        act = sim.act[0]
         for j, a in enumerate(vals):
-            if not math.isfinite(a):
-                raise ValueError(f"action must be finite; got {list(vals)}")
-            if a > 1.0 or a < -1.0:
+            if not -1.0 <= a <= 1.0:  # also NaN
+                if not math.isfinite(a):
+                    raise ValueError(f"action must be finite; got {vals}")
                 clipped = True
                 a = 1.0 if a > 1.0 else -1.0
-            sim.act[0, j] = a
+            act[j] = a
         sim.step_one(0)
         r = sim.rew[0]
         reward = float(r[0] + r[1] + r[2])
         code = int(sim.term[0])
         terminated = code != 0
-        truncated = (not terminated) and int(sim.kstep[0]) >= self.options.steps
+        truncated = (not terminated) and int(sim.kstep[0]) >= self._steps
         info = self._info()
         info["action_clipped"] = clipped
         if terminated:
@@ -121,15 +146,15 @@ class NatCoordEnv(gym.Env):
             self.render()
         return sim.obs[0].copy(), reward, terminated, truncated, info
 
-    def _info(self, reset: bool = False) -> dict[str, Any]:
-        """The info of the current instant (:func:`~ctc_gym.envs.layout.info_fields`)."""
+    def _info_call(self) -> tuple:
+        """The arguments of :func:`~ctc_gym.envs.layout.info_block` (built again after a reset:
+        a new episode table can reallocate the simulation's tables)."""
         sim, opts = self._sim, self.options
-        blk = self._info_row
-        info_block(
-            blk,
+        return (
+            self._info_row,
             opts.h,
             sim.kstep,
-            opts.steps,
+            self._steps,
             sim.q,
             sim.v,
             sim.applied,
@@ -141,17 +166,24 @@ class NatCoordEnv(gym.Env):
             sim.uctc if opts.residual else sim.uctc[:0],
             sim.stats,
         )
+
+    def _info(self, reset: bool = False) -> dict[str, Any]:
+        """The info of the current instant (:func:`~ctc_gym.envs.layout.info_fields`)."""
+        sim, opts = self._sim, self.options
+        blk = self._info_row
+        if reset or self._info_args_now is None:
+            self._info_args_now = self._info_call()
+        info_block(*self._info_args_now)
         if self._err_col is not None:  # outputs that are not coordinates
             general_errors(blk, opts, sim.q, sim._tab, sim.pidx, sim.kstep, self._err_col)
-        row = blk[0]
-        info: dict[str, Any] = {}
-        for key, at in self._info_keys:
-            info[key] = float(row[at]) if isinstance(at, int) else row[at].copy()
+        info: dict[str, Any] = dict(zip(self._info_names, self._info_pick(blk[0].tolist())))
+        for key, view in self._info_views:
+            info[key] = view.copy()
         info["saturated"] = bool(sim.sat[0])
         if opts.residual:
-            it, _, conv = sim.newton_stats(0)
-            info["newton_iterations"] = it
-            info["newton_converged"] = conv
+            s = sim.stats[0]
+            info["newton_iterations"] = int(s[STAT_ITERATIONS])
+            info["newton_converged"] = bool(s[STAT_CONVERGED] > 0)
         if reset:
             info["trajectory"] = sim.entries[0]["trajectory"].to_dict()
             if opts.randomize_plant is not None:
