@@ -142,8 +142,9 @@ _EXTRA_KEYS = {
     "reward_scale",
     "residual_penalty",
 }
-#: Training rewards: the environment's, or the log tracking reward (:class:`LogTrackingReward`).
-_REWARDS = ("env", "log_tracking")
+#: Training rewards: the environment's, the log tracking reward (:class:`LogTrackingReward`), or its
+#: difference to the controller alone on the same episode (:class:`ControllerRelativeReward`).
+_REWARDS = ("env", "log_tracking", "relative_log")
 #: Validation scores: the primary metric itself, or its ratio to the controller's on the same
 #: episode (mean over the episodes; 1 = as good as the controller), for randomised scenarios where
 #: episodes differ by orders of magnitude in difficulty.
@@ -424,13 +425,17 @@ class _Trainer:
         venv = NativeVecEnv(int(self.hp.get("n_envs", 1)), residual=True, **self.env_kwargs)
         venv.seed(1000 * seed)
         venv = VecMonitor(venv)  # episode returns of the environment's own reward
-        if self.hp.get("reward", "env") == "log_tracking":
+        reward = self.hp.get("reward", "env")
+        scale = float(self.hp.get("reward_scale", 5e-4))
+        penalty = self.hp.get("residual_penalty")
+        if reward == "log_tracking":
             from ctc_gym.sb3 import LogTrackingReward
 
-            penalty = self.hp.get("residual_penalty")
-            venv = LogTrackingReward(
-                venv, float(self.hp.get("reward_scale", 5e-4)), None if penalty is None else float(penalty)
-            )
+            venv = LogTrackingReward(venv, scale, None if penalty is None else float(penalty))
+        elif reward == "relative_log":
+            from ctc_gym.sb3 import ControllerRelativeReward
+
+            venv = ControllerRelativeReward(venv, scale, float(penalty or 0.0))
         return venv
 
     def action_noise(self, n_actions: int = 1):

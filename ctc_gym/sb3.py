@@ -11,6 +11,7 @@ single environments seeded alike, each wrapped in SB3's ``Monitor`` (tested).
 from __future__ import annotations
 
 import dataclasses
+import math
 import time
 from collections.abc import Sequence
 from typing import Any
@@ -73,6 +74,7 @@ class NativeVecEnv(VecEnv):
         self, num_envs: int, residual: bool = True, render_mode: str | None = None, **kwargs: Any
     ) -> None:
         kwargs.setdefault("action_dtype", "float32")  # as the -v1 ids
+        self._env_kwargs = dict(kwargs)  # what a copy of this env is built with
         self.venv = NatCoordVectorEnv(num_envs=num_envs, residual=residual, render_mode=render_mode, **kwargs)
         super().__init__(num_envs, self.venv.single_observation_space, self.venv.single_action_space)
         self.metadata = dict(self.venv.metadata, render_modes=self.metadata["render_modes"])
@@ -240,6 +242,118 @@ class LogTrackingReward(VecEnvWrapper):
             else:
                 effort = -self.residual_penalty * float(np.sum(self._actions[i] ** 2))
             rew[i] = -float(np.sum(np.log1p(errs * errs))) + effort
+        return obs, rew, done, infos
+
+
+
+def _native(venv: VecEnv) -> NativeVecEnv:
+    inner = venv
+    while not isinstance(inner, NativeVecEnv):
+        if not hasattr(inner, "venv"):
+            raise TypeError(f"expected a NativeVecEnv (possibly wrapped); got {type(venv).__name__}")
+        inner = inner.venv
+    return inner
+
+
+def _generator(state: dict[str, Any]) -> np.random.Generator:
+    bit = getattr(np.random, state["bit_generator"])()
+    bit.state = state
+    return np.random.Generator(bit)
+
+
+class ControllerRelativeReward(VecEnvWrapper):
+    """Train on how much better than the controller alone the agent does, step by step:
+
+        r = Σᵢ log(1 + (eᵢᶜ/s)²) − Σᵢ log(1 + (eᵢ/s)²) − w Σⱼ aⱼ²,
+
+    with eᵢ the agent's true output errors (``<output>_error`` of each step's ``info`` [m]), eᵢᶜ
+    those of a shadow copy of the same episode driven by the controller alone (zero action), s =
+    ``scale`` [m] and w = ``residual_penalty`` on the agent's action a ∈ [−1, 1].
+
+    The shadow runs the same plant, force limit, delay, path and sensor-noise sequence as the
+    agent's episode (each of its episodes is drawn from a copy of the agent sub-env's generator,
+    taken before the agent's episode was drawn); a zero policy therefore earns exactly 0 at every
+    step (tested). If the controller alone terminates first, its errors stay at their last values
+    for the rest of the agent's episode.
+
+    Why: with plants, force limits, delays and sensor noise drawn per episode the return's
+    variance is that of the episodes, most of which the agent's bounded residual can barely
+    change (a noisy, saturated controller); the difference to the controller on the *same*
+    episode removes it, and its sum is the log-ratio of the two errors, the quantity the relative
+    validation score measures. It doubles the simulation (the shadow steps with the agent), a few
+    per cent of PPO's time per step. Wrap the training env only (a seeded :class:`NativeVecEnv`,
+    possibly inside ``VecMonitor``); validation and evaluation keep the env's reward.
+    """
+
+    def __init__(self, venv: VecEnv, scale: float = 5e-4, residual_penalty: float = 0.0) -> None:
+        if not (isinstance(scale, (int, float)) and 1e-6 <= scale <= 1.0):
+            raise ValueError(f"scale must be in [1e-06, 1] m; got {scale!r}")
+        if not (isinstance(residual_penalty, (int, float)) and 0.0 <= residual_penalty <= 1e3):
+            raise ValueError(f"residual_penalty must be in [0, 1000]; got {residual_penalty!r}")
+        super().__init__(venv)
+        native = _native(venv)
+        if not native.venv.options.residual:
+            raise ValueError("ControllerRelativeReward needs a residual env (residual=True)")
+        self._native = native
+        kwargs = dict(native._env_kwargs, residual=True)
+        self._shadow = NatCoordVectorEnv(num_envs=venv.num_envs, **kwargs)
+        self.scale = float(scale)
+        self.residual_penalty = float(residual_penalty)
+        names = [q.name for q in native.venv.options.system.outputs]
+        self._keys = [f"{n}_error" for n in names]
+        self._ctc_err = np.zeros((venv.num_envs, len(names)))
+        self._frozen = np.zeros(venv.num_envs, dtype=bool)
+        self._states: list[dict[str, Any]] = []
+        self._actions = np.zeros((venv.num_envs, 1))
+
+    def _shadow_errors(self) -> np.ndarray:
+        sh = self._shadow
+        sh._autoreset_now = np.zeros(self.num_envs, dtype=bool)
+        info = sh._infos(np.zeros(self.num_envs, dtype=bool))
+        return np.stack([np.asarray(info[k], dtype=np.float64) for k in self._keys], axis=1)
+
+    def reset(self) -> np.ndarray:
+        agent = self._native.venv
+        seed = self._native._seed
+        if seed is None and agent._rngs is None:
+            raise ValueError("ControllerRelativeReward needs a seeded env: call seed(s) before reset()")
+        before = None if seed is not None else [r.bit_generator.state for r in agent._rngs]
+        obs = self.venv.reset()
+        if seed is not None:
+            self._shadow.reset(seed=seed)
+        else:
+            self._shadow._rngs = [_generator(s) for s in before]
+            self._shadow.reset()
+        self._states = [r.bit_generator.state for r in agent._rngs]
+        self._frozen[:] = False
+        self._ctc_err = self._shadow_errors()
+        return obs
+
+    def step_async(self, actions: np.ndarray) -> None:
+        self._actions = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1)
+        self.venv.step_async(actions)
+
+    def step_wait(self):
+        obs, rew, done, infos = self.venv.step_wait()
+        sim = self._shadow._sim
+        sim.act[:] = 0.0
+        sim.step_all(~self._frozen)
+        live = ~self._frozen
+        self._ctc_err[live] = self._shadow_errors()[live]
+        self._frozen |= sim.term != 0
+        s2 = self.scale * self.scale
+        rew = np.empty(self.num_envs, dtype=np.float32)
+        for i, info in enumerate(infos):
+            mine = sum(math.log1p(info[k] * info[k] / s2) for k in self._keys)
+            ctc = float(np.sum(np.log1p(self._ctc_err[i] ** 2 / s2)))
+            rew[i] = ctc - mine - self.residual_penalty * float(np.sum(self._actions[i] ** 2))
+        agent = self._native.venv
+        for i in np.flatnonzero(done):  # the agent's next episode was drawn: the shadow's too
+            sim.reset_env(int(i), _generator(self._states[i]), None)
+            self._states[i] = agent._rngs[i].bit_generator.state
+            self._frozen[i] = False
+        if done.any():
+            self._ctc_err[done] = self._shadow_errors()[done]
         return obs, rew, done, infos
 
 

@@ -1,0 +1,156 @@
+"""The training-side wrappers of the generalist: the reward relative to the controller alone on
+the same episode, the log reward's residual penalty, and the symlog observation normaliser."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from baselines.train_residual import UsageError, check_hyperparams
+from ctc_gym.sb3 import (
+    ControllerRelativeReward,
+    LogTrackingReward,
+    NativeVecEnv,
+    SymlogVecNormalize,
+    observation_scales,
+    symlog,
+    unit_scale,
+)
+
+#: Short episodes of drawn plants with every effect on, so that a few hundred steps cross several
+#: episode boundaries (and the sensor noise, force limit and delay all differ per sub-env).
+KW = {
+    "trajectory": {"duration": 0.4, "moves": [{"distance": 0.2, "steepness": 1.5, "center": 0.2}]},
+    "randomize_trajectory": {"distance": [0.1, 0.3], "steepness": [1.0, 1.5], "center": [0.15, 0.25]},
+    "randomize_plant": {
+        "m2": [0.8, 1.2],
+        "L": [0.95, 1.05],
+        "viscous": [0.0, 0.5],
+        "force_limit": {"range": [0.3, 1.0], "unbounded_probability": 0.5},
+        "actuator_delay_steps": [0, 1, 2],
+        "sensor_noise": {"position": [0.0, 1e-3], "velocity": [0.0, 1e-2]},
+    },
+    "residual_scale": 0.5,
+    "preview_steps": 2,
+    "preview_dt": 0.1,
+}
+
+
+def _relative(num: int, seed: int, penalty: float = 0.0) -> ControllerRelativeReward:
+    venv = NativeVecEnv(num, residual=True, **KW)
+    env = ControllerRelativeReward(venv, scale=5e-4, residual_penalty=penalty)
+    env.venv.seed(seed)
+    return env
+
+
+def test_relative_reward_of_the_controller_alone_is_exactly_zero_across_episodes():
+    env = _relative(3, 11)
+    env.reset()
+    ends = 0
+    zero = np.zeros((3, 1), dtype=np.float32)
+    for _ in range(130):  # 40-step episodes: three boundaries per sub-env
+        _, rew, done, _ = env.step(zero)
+        assert np.all(rew == 0.0)
+        ends += int(done.sum())
+    assert ends == 9
+    env.reset()  # a reset without a new seed continues the generators: still in step
+    for _ in range(50):
+        _, rew, _, _ = env.step(zero)
+        assert np.all(rew == 0.0)
+
+
+def test_relative_reward_equals_the_log_ratio_to_an_independent_controller_run():
+    # The shadow must be the same episode as the controller alone in an independent single env
+    # seeded as the sub-env (same plant, path, noise): the reward is then the log-error
+    # difference to that run, minus the residual penalty.
+    num, seed, scale, w = 2, 3, 5e-4, 0.25
+    env = _relative(num, seed, penalty=w)
+    env.reset()
+    env_id = "ctc_gym:CartPoleNatCoordResidual-v1"
+    alone = [gym.make(env_id, action_dtype="float32", **KW) for _ in range(num)]
+    for i, e in enumerate(alone):
+        e.reset(seed=seed + i)
+    rng = np.random.default_rng(0)
+    for _ in range(90):  # past one episode boundary (40 steps)
+        act = rng.uniform(-1, 1, size=(num, 1)).astype(np.float32)
+        _, rew, done, infos = env.step(act)
+        for i in range(num):
+            _, _, term, trunc, ref = alone[i].step(np.zeros(1, dtype=np.float32))
+            mine = np.log1p((infos[i]["x2_error"] / scale) ** 2)
+            ctc = np.log1p((ref["x2_error"] / scale) ** 2)
+            assert rew[i] == pytest.approx(ctc - mine - w * float(act[i, 0]) ** 2, rel=1e-5, abs=1e-6)
+            assert done[i] == (term or trunc)
+            if term or trunc:
+                alone[i].reset()
+    assert np.any(rew != 0.0)
+
+
+def test_relative_reward_refuses_what_it_cannot_pair():
+    with pytest.raises(ValueError, match="residual"):
+        ControllerRelativeReward(NativeVecEnv(1, residual=False))
+    with pytest.raises(ValueError, match="scale"):
+        ControllerRelativeReward(NativeVecEnv(1), scale=2.0)
+    with pytest.raises(ValueError, match="residual_penalty"):
+        ControllerRelativeReward(NativeVecEnv(1), residual_penalty=-1.0)
+    unseeded = ControllerRelativeReward(NativeVecEnv(1))
+    with pytest.raises(ValueError, match="seed"):
+        unseeded.reset()
+
+
+def test_log_tracking_residual_penalty_replaces_the_effort_term():
+    env = LogTrackingReward(NativeVecEnv(2, residual=True, force_limit=0.5), scale=1e-3, residual_penalty=0.5)
+    env.seed(0)
+    env.reset()
+    act = np.array([[0.4], [-0.8]], dtype=np.float32)
+    for _ in range(50):
+        _, rew, _, infos = env.step(act)
+    for i in range(2):
+        e = infos[i]["x2_error"] / 1e-3
+        assert rew[i] == pytest.approx(-np.log1p(e * e) - 0.5 * float(act[i, 0]) ** 2, rel=1e-6)
+
+
+def test_unit_scales():
+    assert unit_scale("m") == 1e-3
+    assert unit_scale("m/s") == pytest.approx(1e-2)
+    assert unit_scale("rad/s^2") == pytest.approx(1e-1)
+    assert unit_scale("N") == 0.1
+    assert unit_scale("kg") == 1.0 and unit_scale("m/h") == 1.0
+
+
+def test_symlog_normaliser_statistics_transform_and_pickle(tmp_path):
+    venv = NativeVecEnv(2, residual=True, **KW)
+    venv.seed(0)
+    norm = SymlogVecNormalize(venv, norm_reward=False, clip_obs=1e6)
+    scales = observation_scales(venv)
+    assert scales.shape == venv.observation_space.shape
+    first = norm.reset()
+    raw = [norm.get_original_obs()]
+    for _ in range(60):
+        norm.step(np.zeros((2, 1), dtype=np.float32))
+        raw.append(norm.get_original_obs())
+    raw = np.concatenate(raw)
+    y = symlog(raw, scales)
+    # The running statistics are those of symlog(x) (RunningMeanStd starts from count 1e-4).
+    assert np.allclose(norm.obs_rms.mean, y.mean(axis=0), rtol=1e-3, atol=1e-6)
+    assert np.allclose(norm.obs_rms.var, y.var(axis=0), rtol=1e-2, atol=1e-4)
+    x = raw[-2:]
+    z = norm.normalize_obs(x)
+    assert np.allclose(z, (symlog(x, scales) - norm.obs_rms.mean) / np.sqrt(norm.obs_rms.var + norm.epsilon))
+    assert np.allclose(norm.unnormalize_obs(z), x, rtol=1e-5, atol=1e-9)  # z is float32
+    assert first.shape == (2, scales.size)
+    norm.save(tmp_path / "v.pkl")
+    back = SymlogVecNormalize.load(str(tmp_path / "v.pkl"), NativeVecEnv(2, residual=True, **KW))
+    assert type(back) is SymlogVecNormalize
+    assert np.array_equal(back.normalize_obs(x), z)
+    with pytest.raises(ValueError, match="scales"):
+        SymlogVecNormalize(venv, scales=np.ones(3))
+
+
+def test_training_config_accepts_the_new_keys_and_bounds_them():
+    check_hyperparams("ppo", {"reward": "relative_log", "residual_penalty": 0.01}, "t")
+    check_hyperparams("ppo", {"normalize": {"norm_obs": True, "symlog": True}}, "t")
+    with pytest.raises(UsageError, match="residual_penalty"):
+        check_hyperparams("ppo", {"residual_penalty": -0.1}, "t")
+    with pytest.raises(UsageError, match="reward"):
+        check_hyperparams("ppo", {"reward": "quadratic"}, "t")
+    with pytest.raises(UsageError, match="normalize"):
+        check_hyperparams("ppo", {"normalize": {"symlog": "yes"}}, "t")
