@@ -85,6 +85,7 @@ _RUN_KEYS = {
     "eval_episodes",
     "checkpoint_freq",
     "env_kwargs",
+    "training_env_kwargs",
     "validation",
     "reward",
     "reward_scale",
@@ -141,6 +142,7 @@ _EXTRA_KEYS = {
     "reward",
     "reward_scale",
     "residual_penalty",
+    "training_env_kwargs",
 }
 #: Training rewards: the environment's, the log tracking reward (:class:`LogTrackingReward`), or its
 #: difference to the controller alone on the same episode (:class:`ControllerRelativeReward`).
@@ -152,6 +154,20 @@ _VALIDATIONS = ("absolute", "relative")
 _NORMALIZE_KEYS = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "epsilon", "symlog"}
 _POLICIES = ("MlpPolicy",)
 _NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
+
+
+def deep_merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
+    """``base`` with ``extra`` merged in, mapping into mapping at every depth; a None value in
+    ``extra`` removes the key (``{randomize_plant: {sensor_noise: null}}``: no drawn noise)."""
+    out = copy.deepcopy(base)
+    for key, val in extra.items():
+        if val is None:
+            out.pop(key, None)
+        elif isinstance(val, dict) and isinstance(out.get(key), dict):
+            out[key] = deep_merge(out[key], val)
+        else:
+            out[key] = copy.deepcopy(val)
+    return out
 
 
 def _merge(base: dict[str, Any], extra: dict[str, Any]) -> dict[str, Any]:
@@ -276,6 +292,7 @@ _CHECKS: dict[str, Callable[[Any], str | None]] = {
     "reward_scale": _real(1e-6, 1.0),
     "residual_penalty": _real(0.0, 1e3),
     "env_kwargs": _mapping,
+    "training_env_kwargs": _mapping,
     "policy_kwargs": _mapping,
     "n_steps": _int(1),
     "batch_size": _int(1),
@@ -386,11 +403,14 @@ class _Trainer:
         self.resumed_from = 0
         self.timesteps = 0
         self.env_kwargs = {**load_scenario(args.scenario), **(self.hp.get("env_kwargs") or {})}
-        try:  # the environment checks its own arguments: one line, before anything is written
-            gym.make(scenario_env_id(RESIDUAL_ID, self.env_kwargs), **self.env_kwargs).close()
-        except (TypeError, ValueError) as exc:
-            where = f"scenario {args.scenario} + config + --env-kwargs"
-            raise UsageError(f"env_kwargs ({where}): {' '.join(str(exc).split())}") from None
+        # The training episodes: the scenario's, or a variant of it (validation keeps the scenario).
+        self.train_env_kwargs = deep_merge(self.env_kwargs, self.hp.get("training_env_kwargs") or {})
+        for kwargs, what in ((self.env_kwargs, "env_kwargs"), (self.train_env_kwargs, "training_env_kwargs")):
+            try:  # the environment checks its own arguments: one line, before anything is written
+                gym.make(scenario_env_id(RESIDUAL_ID, kwargs), **kwargs).close()
+            except (TypeError, ValueError) as exc:
+                where = f"scenario {args.scenario} + config + --env-kwargs"
+                raise UsageError(f"{what} ({where}): {' '.join(str(exc).split())}") from None
         if args.resume:
             self._check_same_run()
 
@@ -422,7 +442,7 @@ class _Trainer:
 
         from ctc_gym.sb3 import NativeVecEnv
 
-        venv = NativeVecEnv(int(self.hp.get("n_envs", 1)), residual=True, **self.env_kwargs)
+        venv = NativeVecEnv(int(self.hp.get("n_envs", 1)), residual=True, **self.train_env_kwargs)
         venv.seed(1000 * seed)
         venv = VecMonitor(venv)  # episode returns of the environment's own reward
         reward = self.hp.get("reward", "env")

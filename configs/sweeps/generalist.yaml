@@ -3,14 +3,14 @@
 # best validation score (its RMS error relative to the controller's, seeds 90000+), and the seed
 # shipped is the one with the best validation score at the end.
 #   python -m baselines.sweep --config configs/sweeps/generalist.yaml --out runs/sweeps/generalist
-# Two trials at a time on a 2-core machine (one core each); 7.5 M env-steps in all.
+# Two trials at a time on a 2-core machine (one core each); 5 M env-steps in all.
 name: generalist
 description: PPO generalist residual agent, domain-randomised plant, 5 seeds, held-out evaluation on seeds 100000-100009
 algos: [ppo]
 scenarios: [randomized]
 seeds: [0, 1, 2, 3, 4]
 timesteps:
-  default: 1500000
+  default: 1000000
 hyperparams: {}
 env_kwargs: {}
 num_samples: 1

@@ -38,9 +38,12 @@ ctc_gym:
     random_moves: {env_kwargs: {residual_scale: 0.2}}
     # The generalist: plants, limits, delays, noise and moves drawn per episode, whose errors span
     # four orders of magnitude: trained on the log tracking reward (0.5 mm scale), validated
-    # relative to the controller on 8 episodes.
+    # relative to the controller on 8 episodes of the whole scenario. Its training episodes leave
+    # the sensor noise out: trained with it, the residual does harm (validation ratio 1.6 at 1M
+    # steps); trained without it, it does better than the controller on noisy episodes too.
     randomized:
       env_kwargs: {residual_scale: 0.5}
+      training_env_kwargs: {randomize_plant: {sensor_noise: null}}
       eval_episodes: 8
       validation: relative
       reward: log_tracking
