@@ -154,3 +154,22 @@ def test_training_config_accepts_the_new_keys_and_bounds_them():
         check_hyperparams("ppo", {"reward": "quadratic"}, "t")
     with pytest.raises(UsageError, match="normalize"):
         check_hyperparams("ppo", {"normalize": {"symlog": "yes"}}, "t")
+
+
+def test_training_episodes_of_the_generalist_leave_only_the_sensor_noise_out():
+    from baselines.common import load_scenario
+    from baselines.train_residual import deep_merge, load_hyperparams
+
+    scenario = load_scenario("randomized")
+    train = deep_merge(scenario, load_hyperparams("ppo", "randomized")["training_env_kwargs"])
+    assert "sensor_noise" in scenario["randomize_plant"]
+    assert "sensor_noise" not in train["randomize_plant"]
+    rest = {k: v for k, v in scenario["randomize_plant"].items() if k != "sensor_noise"}
+    assert train["randomize_plant"] == rest
+    assert {k: v for k, v in train.items() if k != "randomize_plant"} == {
+        k: v for k, v in scenario.items() if k != "randomize_plant"
+    }
+    merged = deep_merge({"a": {"b": 1, "c": 2}}, {"a": {"c": None, "d": 3}, "e": 4})
+    assert merged == {"a": {"b": 1, "d": 3}, "e": 4}
+    env = NativeVecEnv(2, residual=True, **train)
+    assert not env.venv.options.noise_possible
