@@ -119,6 +119,7 @@ class AgentPolicy:
                 with open(stats, "rb") as fh:
                     vn = pickle.load(fh)
                 self.obs_rms, self.clip_obs, self.epsilon = vn.obs_rms, float(vn.clip_obs), float(vn.epsilon)
+                self._normalize = vn._normalize_obs  # VecNormalize's, or a subclass's (symlog)
                 shape = np.shape(self.obs_rms.mean)
             except Exception as exc:  # noqa: BLE001 - any unpickling failure
                 raise UsageError(f"{stats}: not VecNormalize statistics ({_one_line(exc)})") from None
@@ -148,11 +149,7 @@ class AgentPolicy:
     def predict(self, obs, state=None, episode_start=None, deterministic=True):
         obs = np.asarray(obs, dtype=np.float64)
         if self.obs_rms is not None:
-            obs = np.clip(
-                (obs - self.obs_rms.mean) / np.sqrt(self.obs_rms.var + self.epsilon),
-                -self.clip_obs,
-                self.clip_obs,
-            )
+            obs = self._normalize(obs, self.obs_rms)
         action, _ = self.model.predict(obs.astype(np.float32), deterministic=True)
         return action, state
 

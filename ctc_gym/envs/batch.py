@@ -24,7 +24,7 @@ from .core import (
     draw_plant,
     episode_table,
     layout,
-    observation_size,
+    measured_size,
     sample_trajectory,
 )
 
@@ -107,7 +107,7 @@ class SimBatch:
             cws, cwm = ctrl_ws_shapes(n, m, l)
             nw, nqp = n + m, n - l
             hist, nciws = ctrl_history_size(n, m), n + m
-        self.obs_dim = observation_size(opts)
+        self.obs_dim = measured_size(opts)
         npar = pm.params.size
         dmax = max(opts.max_delay, 1)
         fw = {

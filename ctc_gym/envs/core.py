@@ -15,7 +15,8 @@ from ..models.base import NatCoordModel, System, get_system
 from ..plant import check_force_limit
 from ..trajectory import ArctanTrajectory, Move
 from . import _kernels as K  # noqa: N812 - short name for the kernel module
-from .layout import observation_size as observation_size  # re-exported for the batch
+from .layout import measured_size as measured_size  # re-exported for the batch
+from .layout import observation_size as observation_size
 from .layout import table_columns
 
 #: Compatibility name of :func:`~ctc_gym.envs.layout.table_columns` (the batch reads it).
@@ -50,6 +51,7 @@ _KNOWN_KWARGS = (
     "render_mode",
     "action_dtype",
     "randomize_plant",
+    "observation_filters",
 )
 _CONTROLLER_KEYS = {"Kp", "Kd", "h", "tol_residual", "tol_step", "max_iterations"}
 _PLANT_KEYS = {"alpha", "beta", "substeps"}
@@ -68,6 +70,8 @@ MAX_SUBSTEPS = 1000  #: plant.substeps
 FORCE_RANGE = (1e-6, 1e4)  #: force_limit, force_scale, residual_scale [N]
 MAX_DELAY_STEPS = 1000  #: actuator_delay_steps
 MAX_PREVIEW_STEPS = 1000  #: preview_steps
+MAX_OBSERVATION_FILTERS = 4  #: observation_filters: at most this many time constants
+FILTER_TAU_MAX = 100.0  #: observation_filters: time constants in [controller.h, this] [s]
 POSITION_NOISE_MAX = 0.1  #: sensor_noise.position [m]: small against the geometry
 VELOCITY_NOISE_MAX = 1.0  #: sensor_noise.velocity [m/s]
 WEIGHT_RANGE = (0.0, 1e3)  #: reward_weights.*
@@ -142,6 +146,7 @@ class EnvOptions:
     render_mode: str | None
     action_dtype: type = np.float64
     randomize_plant: PlantRandomization | None = None
+    observation_filters: tuple[float, ...] = ()
     kwargs: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -164,6 +169,21 @@ class EnvOptions:
     def steps(self) -> int:
         """Control steps per episode (duration / h)."""
         return int(round(self.trajectory.duration / self.h))
+
+
+def _observation_filters(value: Any, h: float) -> tuple[float, ...]:
+    """``observation_filters``: None or a list of up to four distinct time constants [s]."""
+    if value is None:
+        return ()
+    if not isinstance(value, (list, tuple)) or len(value) > MAX_OBSERVATION_FILTERS:
+        raise ValueError(
+            f"observation_filters must be a list of at most {MAX_OBSERVATION_FILTERS} time constants [s]; "
+            f"got {short_repr(value)}"
+        )
+    taus = tuple(in_range(f"observation_filters[{i}]", v, h, FILTER_TAU_MAX) for i, v in enumerate(value))
+    if len(set(taus)) != len(taus):
+        raise ValueError(f"observation_filters must be distinct; got {list(taus)}")
+    return taus
 
 
 def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> EnvOptions:
@@ -311,6 +331,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         render_mode=render_mode,
         action_dtype=_action_dtype(kwargs.get("action_dtype", "float64")),
         randomize_plant=parse_plant_randomization(kwargs.get("randomize_plant"), cls, plant_model.as_dict()),
+        observation_filters=_observation_filters(kwargs.get("observation_filters"), h),
         kwargs=dict(kwargs),
     )
     plants = [plant_model]

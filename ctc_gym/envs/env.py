@@ -21,6 +21,7 @@ from ..models.base import System
 from .batch import SimBatch
 from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory
 from .layout import (
+    ObservationFilters,
     general_errors,
     info_block,
     info_columns,
@@ -59,6 +60,7 @@ class NatCoordEnv(gym.Env):
         self.render_mode = render_mode
         self.metadata = dict(self.metadata, render_fps=int(round(1.0 / opts.h)))
         self._sim = SimBatch(opts, 1)
+        self._filters = ObservationFilters(opts, 1) if opts.observation_filters else None
         l = opts.nominal.l  # noqa: E741
         self.action_space = spaces.Box(-1.0, 1.0, shape=(l,), dtype=opts.action_dtype)
         self.observation_space = observation_space(opts)
@@ -109,7 +111,17 @@ class NatCoordEnv(gym.Env):
         self._sim.reset_env(0, self.np_random, traj)
         if self.render_mode == "human":
             self.render()
-        return self._sim.obs[0].copy(), self._info(reset=True)
+        return self._observation(start=True), self._info(reset=True)
+
+    def _observation(self, start: bool = False) -> np.ndarray:
+        obs = self._sim.obs
+        if self._filters is None:
+            return obs[0].copy()
+        if start:
+            self._filters.start(obs, slice(0, 1))
+        else:
+            self._filters.update(obs, slice(0, 1))
+        return self._filters.full(obs)[0]
 
     def step(self, action):
         sim = self._sim
@@ -144,7 +156,7 @@ class NatCoordEnv(gym.Env):
             info["termination_reason"] = TERMINATION_REASONS[code]
         if self.render_mode == "human":
             self.render()
-        return sim.obs[0].copy(), reward, terminated, truncated, info
+        return self._observation(), reward, terminated, truncated, info
 
     def _info_call(self) -> tuple:
         """The arguments of :func:`~ctc_gym.envs.layout.info_block` (built again after a reset:

@@ -93,6 +93,19 @@ def observation_fields(opts: EnvOptions) -> list[Field]:
                 "qdot_des", [f"d{c}ᵈ/dt" for c in names], [f"{u}/s" for u in units], "their desired rates"
             ),
         ]
+    measured = list(fields)
+    for tau in opts.observation_filters:
+        fields.append(
+            Field(
+                f"filtered:{tau:g}",
+                tuple(f"⟨{lab}⟩ {tau:g} s" for f in measured for lab in f.labels),
+                tuple(u for f in measured for u in f.units),
+                f"every entry above, low-pass filtered with time constant {tau:g} s "
+                "(an exponential moving average over the episode, started at its first observation)",
+                tuple(x for f in measured for x in f.low),
+                tuple(x for f in measured for x in f.high),
+            )
+        )
     return fields
 
 
@@ -112,6 +125,32 @@ def observation_slices(opts: EnvOptions) -> dict[str, slice]:
 def observation_size(opts: EnvOptions) -> int:
     """Length of the observation vector."""
     return sum(f.size for f in observation_fields(opts))
+
+
+def measured_size(opts: EnvOptions) -> int:
+    """Length of the part of the observation the kernels write (all but the filtered copies)."""
+    return observation_size(opts) // (1 + len(opts.observation_filters))
+
+
+class ObservationFilters:
+    """The ``observation_filters`` blocks of B envs: y ← y + a (x − y) per time constant τ, with
+    a = 1 − exp(−h/τ), x the measured observation (the kernels' part) and y = x at an episode's
+    first observation. ``full(obs)`` (B, W) → (B, W·(1 + k)): the observations with their filters."""
+
+    def __init__(self, opts: EnvOptions, num: int) -> None:
+        taus = np.array(opts.observation_filters, dtype=np.float64)
+        self.gain = (1.0 - np.exp(-opts.h / taus))[None, :, None]
+        self.y = np.zeros((num, taus.size, measured_size(opts)))
+
+    def start(self, obs: np.ndarray, rows) -> None:
+        """Episodes start at ``rows`` (an index array or mask) with observations ``obs[rows]``."""
+        self.y[rows] = obs[rows][:, None, :]
+
+    def update(self, obs: np.ndarray, rows) -> None:
+        self.y[rows] += self.gain * (obs[rows][:, None, :] - self.y[rows])
+
+    def full(self, obs: np.ndarray) -> np.ndarray:
+        return np.concatenate([obs, self.y.reshape(obs.shape[0], -1)], axis=1)
 
 
 def observation_labels(opts: EnvOptions) -> list[tuple[str, str]]:

@@ -17,6 +17,7 @@ from ..models.base import System
 from .batch import SimBatch
 from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory
 from .layout import (
+    ObservationFilters,
     general_errors,
     info_block,
     info_columns,
@@ -108,6 +109,7 @@ class NatCoordVectorEnv(VectorEnv):
             raise ValueError(f"max_episode_steps must be >= 1; got {max_episode_steps!r}")
         self._limit = min(steps, opts.steps)
         self._sim = SimBatch(opts, self.num_envs)
+        self._filters = ObservationFilters(opts, self.num_envs) if opts.observation_filters else None
         l = opts.nominal.l  # noqa: E741
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(l,), dtype=opts.action_dtype)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -163,7 +165,13 @@ class NatCoordVectorEnv(VectorEnv):
             self._sim.reset_env(i, self._rngs[i], trajs[i])
         self._autoreset[:] = False
         self._clipped = np.zeros(self.num_envs, dtype=bool)
-        return self._sim.obs.copy(), self._infos(None)
+        if self._filters is not None:
+            self._filters.start(self._sim.obs, slice(None))
+        return self._observations(), self._infos(None)
+
+    def _observations(self) -> np.ndarray:
+        obs = self._sim.obs
+        return obs.copy() if self._filters is None else self._filters.full(obs)
 
     def step(self, actions):
         sim = self._sim
@@ -191,16 +199,22 @@ class NatCoordVectorEnv(VectorEnv):
             active, sim.rew, sim.term, sim.kstep, self._limit, rewards, terminated, truncated, self._autoreset
         )
         infos = self._infos(terminated)
-        return sim.obs.copy(), rewards, terminated, truncated, infos
+        if self._filters is not None:  # the sub-envs stepped update, those reset now start
+            self._filters.update(sim.obs, active)
+            self._filters.start(sim.obs, self._autoreset_now)
+        return self._observations(), rewards, terminated, truncated, infos
 
     def reset_done(self, mask: np.ndarray) -> np.ndarray:
         """Reset now the sub-envs in ``mask`` that ended at the last step (instead of at the next
         step), drawing from their own generators; returns the whole observation batch. Used by
         :class:`ctc_gym.sb3.NativeVecEnv`, whose SB3 semantics reset in the same step."""
-        for i in np.flatnonzero(np.asarray(mask, dtype=bool)):
+        rows = np.flatnonzero(np.asarray(mask, dtype=bool))
+        for i in rows:
             self._sim.reset_env(int(i), self._rngs[i], None)
             self._autoreset[i] = False
-        return self._sim.obs.copy()
+        if self._filters is not None:
+            self._filters.start(self._sim.obs, rows)
+        return self._observations()
 
     def _infos(self, terminated: np.ndarray | None) -> dict[str, Any]:
         """The info of a step that ended the sub-envs in ``terminated``, or of a reset (None)."""
