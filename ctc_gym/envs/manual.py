@@ -177,6 +177,9 @@ def manual(system: System, residual: bool) -> str:
         "| `reward_weights` | `{tracking: 1, swing: 0.1, effort: 0.01}` | see Rewards |",
         f"| `preview_steps`, `preview_dt` | {opts.preview_offsets.size}, {opts.preview_dt:g} s | "
         "the path preview |",
+        "| `observation_filters` | `None` | up to 4 time constants τ [s] in [h, 100]: the observation "
+        "gets, per τ, a copy of itself low-pass filtered (y ← y + (1 − e^(−h/τ))(x − y), started at "
+        "the episode's first observation; blocks `filtered:<τ>` of `obs_slices`): a short history |",
         f"| `max_tracking_error` | {opts.max_tracking_error:g} | termination bound |",
         f"| `max_constraint_residual` | {opts.max_constraint_residual:g} | termination bound |",
         '| `render_mode` | `None` | `"human"` or `"rgb_array"` |',
