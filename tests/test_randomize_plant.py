@@ -109,6 +109,29 @@ def test_the_nominal_controller_is_unchanged_by_the_draws():
     assert env.unwrapped.options.plant_model.as_dict()["m2"] == 1.0
 
 
+def test_nominal_probability_runs_the_fixed_plant_and_keeps_the_draws_otherwise():
+    fixed = {"force_limit": 0.5, "actuator_delay_steps": 1}
+    kw = dict(SHORT, **fixed)
+    mixed = gym.make(RESIDUAL, randomize_plant=dict(RANGES, nominal_probability=0.5), **kw)
+    plain = gym.make(RESIDUAL, randomize_plant=RANGES, **kw)
+    fixed_env = gym.make(RESIDUAL, **kw)
+    nominal = 0
+    for s in range(40):
+        plant = mixed.reset(seed=s)[1]["plant"]
+        if plant["actuator_delay_steps"] == 1 and plant["force_limit"] == 0.5 and plant["m2"] == 1.0:
+            nominal += 1
+            assert plant["viscous"] == 0.0 and plant["sensor_noise_velocity"] == 0.0
+            if nominal == 1:  # the episode is the fixed env's, step for step (no noise in either)
+                a, _ = _rollout(mixed, seed=s)
+                b, _ = _rollout(fixed_env, seed=s)
+                assert np.array_equal(a, b)
+    assert 10 <= nominal <= 30  # Binomial(40, 0.5): outside this with probability < 1e-3
+    never = gym.make(RESIDUAL, randomize_plant=dict(RANGES, nominal_probability=0.0), **kw)
+    assert never.reset(seed=7)[1]["plant"] == plain.reset(seed=7)[1]["plant"]  # p = 0: the same draws
+    always = gym.make(RESIDUAL, randomize_plant=dict(RANGES, nominal_probability=1.0), **kw)
+    assert all(always.reset(seed=s)[1]["plant"]["m1"] == 1.0 for s in range(3))
+
+
 @pytest.mark.parametrize(
     "ranges, field",
     [
@@ -127,6 +150,7 @@ def test_the_nominal_controller_is_unchanged_by_the_draws():
         ({"sensor_noise": {"position": [0.0, 1.0]}}, "randomize_plant.sensor_noise.position[1]"),
         ({"sensor_noise": {"speed": [0.0, 1.0]}}, "unknown key"),
         ("heavy", "randomize_plant must be a mapping"),
+        ({"m1": [0.8, 1.2], "nominal_probability": -0.1}, "randomize_plant.nominal_probability"),
     ],
 )
 def test_bad_ranges_are_refused_naming_the_field(ranges, field):

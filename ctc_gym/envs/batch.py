@@ -316,8 +316,9 @@ class SimBatch:
             self.plants[b], self.drawn[b] = pm, drawn
             self.pp[b], self.minvp[b] = pm.params, pm.mass_inv
             self.umax[b] = drawn["force_limit"]
-            self.ulo[b] = -self.umax[b]
-            self.uhi[b] = self.umax[b]
+            lo_hi = drawn.get("bounds")  # the fixed (possibly asymmetric) bounds of a nominal episode
+            self.ulo[b] = -self.umax[b] if lo_hi is None else lo_hi[0]
+            self.uhi[b] = self.umax[b] if lo_hi is None else lo_hi[1]
             self.ndelay[b] = drawn["delay"]
             self.noise_level[b] = drawn["noise"]
         entry = episode_table(opts, traj, self.plants[b])

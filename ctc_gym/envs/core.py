@@ -100,7 +100,9 @@ class PlantRandomization:
     high) [N] of a uniform limit (every input the same) or None (the fixed ``force_limit``);
     ``unbounded_probability``: the probability of no limit at all; ``delays``: the actuator
     delays [steps] drawn with equal probability, or None (the fixed one); ``noise_position``,
-    ``noise_velocity``: (low, high) of the sensor-noise standard deviations [m, m/s], or None.
+    ``noise_velocity``: (low, high) of the sensor-noise standard deviations [m, m/s], or None;
+    ``nominal_probability``: the probability that an episode draws nothing and runs the env's
+    fixed plant (its ``plant_params``, ``friction``, ``force_limit``, delay and noise).
     """
 
     params: tuple[tuple[str, float, float], ...]
@@ -109,6 +111,7 @@ class PlantRandomization:
     delays: tuple[int, ...] | None
     noise_position: tuple[float, float] | None
     noise_velocity: tuple[float, float] | None
+    nominal_probability: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -369,7 +372,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
     return opts
 
 
-_PLANT_EXTRAS = ("force_limit", "actuator_delay_steps", "sensor_noise")
+_PLANT_EXTRAS = ("force_limit", "actuator_delay_steps", "sensor_noise", "nominal_probability")
 
 
 def _range_pair(name: str, value: Any, low: float, high: float) -> tuple[float, float]:
@@ -431,7 +434,8 @@ def parse_plant_randomization(
         nvel = _range_pair(
             "randomize_plant.sensor_noise.velocity", noise["velocity"], 0.0, VELOCITY_NOISE_MAX
         )
-    return PlantRandomization(tuple(params), limit, p_unbounded, delays, npos, nvel)
+    p_nominal = in_range("randomize_plant.nominal_probability", raw.get("nominal_probability", 0.0), 0.0, 1.0)
+    return PlantRandomization(tuple(params), limit, p_unbounded, delays, npos, nvel, p_nominal)
 
 
 def _parameter_corners(opts_plant: NatCoordModel, r: PlantRandomization) -> list[NatCoordModel]:
@@ -452,8 +456,18 @@ def _parameter_corners(opts_plant: NatCoordModel, r: PlantRandomization) -> list
 def draw_plant(opts: EnvOptions, rng: np.random.Generator) -> dict[str, Any]:
     """One episode's simulated plant under ``randomize_plant`` (draws from ``rng`` in this order:
     the parameters in the model's order, the force limit (unbounded or not, then its value), the
-    delay, the two noise levels; only what is randomised is drawn)."""
+    delay, the two noise levels; only what is randomised is drawn). With a ``nominal_probability``
+    p > 0 one uniform draw comes first: below p the episode draws nothing more and runs the fixed
+    plant."""
     r = opts.randomize_plant
+    if r.nominal_probability > 0 and float(rng.uniform()) < r.nominal_probability:
+        return {
+            "model": opts.plant_model,
+            "force_limit": opts.force_limit.copy(),
+            "bounds": (opts.force_lower.copy(), opts.force_upper.copy()),
+            "delay": opts.delay,
+            "noise": (opts.noise_position, opts.noise_velocity),
+        }
     values = opts.plant_model.as_dict()
     for name, lo, hi in r.params:
         values[name] = float(rng.uniform(lo, hi))

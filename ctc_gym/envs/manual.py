@@ -173,7 +173,8 @@ def manual(system: System, residual: bool) -> str:
         "| `sensor_noise` | `{}` | `{position, velocity}`: std of Gaussian noise on the measured q, q̇ |",
         "| `randomize_plant` | `None` | ranges drawn per reset: `{<model parameter>: [lo, hi], "
         "force_limit: {range: [lo, hi], unbounded_probability: p}, actuator_delay_steps: [k, ...], "
-        "sensor_noise: {position: [lo, hi], velocity: [lo, hi]}}` |",
+        "sensor_noise: {position: [lo, hi], velocity: [lo, hi]}, nominal_probability: p}` "
+        "(p: the probability of an episode with the fixed plant, nothing drawn) |",
         "| `reward_weights` | `{tracking: 1, swing: 0.1, effort: 0.01}` | see Rewards |",
         f"| `preview_steps`, `preview_dt` | {opts.preview_offsets.size}, {opts.preview_dt:g} s | "
         "the path preview |",
