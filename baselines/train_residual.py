@@ -90,6 +90,7 @@ _RUN_KEYS = {
     "reward",
     "reward_scale",
     "residual_penalty",
+    "init_from",
 }
 #: The zoo's action noise (off-policy algorithms): turned into SB3's ``action_noise`` object.
 _NOISE_KEYS = {"noise_type", "noise_std"}
@@ -143,6 +144,7 @@ _EXTRA_KEYS = {
     "reward_scale",
     "residual_penalty",
     "training_env_kwargs",
+    "init_from",
 }
 #: Training rewards: the environment's, the log tracking reward (:class:`LogTrackingReward`), or its
 #: difference to the controller alone on the same episode (:class:`ControllerRelativeReward`).
@@ -151,7 +153,8 @@ _REWARDS = ("env", "log_tracking", "relative_log")
 #: episode (mean over the episodes; 1 = as good as the controller), for randomised scenarios where
 #: episodes differ by orders of magnitude in difficulty.
 _VALIDATIONS = ("absolute", "relative")
-_NORMALIZE_KEYS = {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "epsilon", "symlog"}
+_NORMALIZE_FLAGS = ("norm_obs", "norm_reward", "symlog", "freeze_obs")
+_NORMALIZE_KEYS = {*_NORMALIZE_FLAGS, "clip_obs", "clip_reward", "epsilon"}
 _POLICIES = ("MlpPolicy",)
 _NOISE_TYPES = ("normal", "ornstein-uhlenbeck")
 
@@ -267,7 +270,7 @@ def _normalize(v: Any) -> str | None:
     if isinstance(v, bool):
         return None
     if isinstance(v, dict) and set(v) <= _NORMALIZE_KEYS:
-        flags = all(isinstance(v.get(k, True), bool) for k in ("norm_obs", "norm_reward", "symlog"))
+        flags = all(isinstance(v.get(k, True), bool) for k in _NORMALIZE_FLAGS)
         reals = all(_is_real(v[k]) and v[k] > 0 for k in ("clip_obs", "clip_reward", "epsilon") if k in v)
         if flags and reals:
             return None
@@ -293,6 +296,7 @@ _CHECKS: dict[str, Callable[[Any], str | None]] = {
     "residual_penalty": _real(0.0, 1e3),
     "env_kwargs": _mapping,
     "training_env_kwargs": _mapping,
+    "init_from": lambda v: None if isinstance(v, str) and v else "the path of an agent folder",
     "policy_kwargs": _mapping,
     "n_steps": _int(1),
     "batch_size": _int(1),
@@ -539,6 +543,29 @@ class _Trainer:
             return model, vecnorm, steps
         raise UsageError(f"--resume: no checkpoint in {ckpt_dir} loads (see above)")
 
+    def _init_from(self, folder: Path, venv, norm_kwargs: dict[str, Any]):
+        """The model and normalisation of an agent folder (``init_from``), to train on from there
+        with this run's hyper-parameters (learning rate, clip range, ...)."""
+        from stable_baselines3 import PPO, SAC, TD3
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[self.args.algo]
+        model_path, stats = folder / "best_model.zip", folder / "vecnormalize.pkl"
+        for path in (model_path, stats):
+            if not path.is_file():
+                raise UsageError(f"init_from: {path} not found")
+        try:
+            vecnorm = VecNormalize.load(str(stats), venv)
+            keep = {k: self.hp[k] for k in _SB3_KEYS[self.args.algo] & set(self.hp) if k != "policy_kwargs"}
+            model = cls.load(str(model_path), env=vecnorm, device="cpu", **keep)
+        except Exception as exc:  # noqa: BLE001 - zip, pickle, torch, a space mismatch: one line
+            raise UsageError(f"init_from: {folder} does not load for this task ({_one_line(exc)})") from None
+        vecnorm.training = True
+        vecnorm.norm_reward = bool(norm_kwargs.get("norm_reward", vecnorm.norm_reward))
+        model.set_random_seed(self.args.seed)
+        model.num_timesteps = 0  # this run's steps count from here
+        return model, vecnorm
+
     def run(self) -> int:
         import numba
         import torch
@@ -563,13 +590,21 @@ class _Trainer:
         else:
             on = bool(norm)
             norm_kwargs = dict(norm) if isinstance(norm, dict) else {"norm_obs": on, "norm_reward": on}
-            if norm_kwargs.pop("symlog", False):
+            freeze = norm_kwargs.pop("freeze_obs", False)
+            if hp.get("init_from"):
+                model, vecnorm = self._init_from(Path(hp["init_from"]), venv, norm_kwargs)
+            elif norm_kwargs.pop("symlog", False):
                 from ctc_gym.sb3 import SymlogVecNormalize
 
                 vecnorm = SymlogVecNormalize(venv, gamma=float(hp.get("gamma", 0.99)), **norm_kwargs)
             else:
                 vecnorm = VecNormalize(venv, gamma=float(hp.get("gamma", 0.99)), **norm_kwargs)
-            model = self.build(vecnorm)
+            if not hp.get("init_from"):
+                model = self.build(vecnorm)
+            if freeze:
+                from ctc_gym.sb3 import FrozenStats
+
+                vecnorm.obs_rms = FrozenStats.of(vecnorm.obs_rms)
         ckpt_dir.mkdir(parents=True, exist_ok=True)
         atomic_write_text(out / "config.yml", yaml.safe_dump(hp, sort_keys=True))
         atomic_write_text(out / "args.yml", yaml.safe_dump(vars(args), sort_keys=True))

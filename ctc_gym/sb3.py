@@ -423,3 +423,22 @@ class SymlogVecNormalize(VecNormalize):
     def _unnormalize_obs(self, obs: np.ndarray, obs_rms: RunningMeanStd) -> np.ndarray:
         y = super()._unnormalize_obs(obs, obs_rms)
         return np.sign(y) * np.expm1(np.abs(y)) * self.scales
+
+
+class FrozenStats(RunningMeanStd):
+    """Observation statistics that training does not update (``normalize: {freeze_obs: true}``):
+    an agent fine-tuned on a wider task keeps the input scaling its network was trained with.
+
+    Why: the running statistics of a randomised task are set by its large-error episodes (a
+    force limit, centimetres of error) and squash the sub-millimetre errors of a nominal episode
+    to a constant, so the network can no longer resolve them; frozen statistics of an agent
+    trained on the nominal plant keep them resolved."""
+
+    @classmethod
+    def of(cls, stats: RunningMeanStd) -> FrozenStats:
+        out = cls(epsilon=1e-4, shape=np.shape(stats.mean))
+        out.mean, out.var, out.count = np.copy(stats.mean), np.copy(stats.var), stats.count
+        return out
+
+    def update(self, arr: np.ndarray) -> None:
+        return None

@@ -173,3 +173,31 @@ def test_training_episodes_of_the_generalist_leave_only_the_sensor_noise_out():
     assert merged == {"a": {"b": 1, "d": 3}, "e": 4}
     env = NativeVecEnv(2, residual=True, **train)
     assert not env.venv.options.noise_possible
+
+
+def test_fine_tuning_from_an_agent_with_frozen_observation_statistics(tmp_path, capsys):
+    import pickle
+
+    from baselines.train_residual import ROOT, main
+
+    src = ROOT / "baselines" / "models" / "random_moves"
+    out = tmp_path / "ft"
+    hp = (
+        f"{{init_from: '{src}', normalize: {{norm_obs: true, norm_reward: true, clip_obs: 10.0, "
+        "freeze_obs: true}, n_steps: 128, eval_freq: 1024, eval_episodes: 1, learning_rate: 1.0e-4}"
+    )
+    argv = ["--algo", "ppo", "--scenario", "random_moves", "--timesteps", "2048", "--seed", "0"]
+    assert main([*argv, "--out", str(out), "--hp", hp, "--no-progress"]) == 0
+    with open(src / "vecnormalize.pkl", "rb") as fh:
+        before = pickle.load(fh).obs_rms
+    with open(out / "checkpoints" / "vecnormalize_2048.pkl", "rb") as fh:
+        after = pickle.load(fh).obs_rms
+    assert np.array_equal(before.mean, after.mean) and np.array_equal(before.var, after.var)
+    from stable_baselines3 import PPO
+
+    old = PPO.load(src / "best_model.zip", device="cpu").policy.state_dict()
+    new = PPO.load(out / "checkpoints" / "model_2048.zip", device="cpu").policy.state_dict()
+    assert any(not np.array_equal(old[k].numpy(), new[k].numpy()) for k in old)  # it trained
+    capsys.readouterr()
+    bad = main([*argv, "--out", str(tmp_path / "x"), "--hp", f"{{init_from: '{tmp_path}'}}", "--no-progress"])
+    assert bad == 2 and "init_from" in capsys.readouterr().err
