@@ -41,10 +41,9 @@ ctc_gym:
     # relative to the controller on 8 episodes of the whole scenario. Its training episodes leave
     # the sensor noise out: trained with it, the residual does harm (validation ratio 1.6 at 1M
     # steps); trained without it, it does better than the controller on noisy episodes too.
-    # It observes, besides each step's measurement, that measurement low-pass filtered at 0.1 s
-    # and 1 s: a short history from which the plant's friction and mass can be inferred.
+    # Not yet a recipe that does no harm on the nominal plant: see the README's generalist table.
     randomized:
-      env_kwargs: {residual_scale: 0.5, observation_filters: [0.1, 1.0]}
+      env_kwargs: {residual_scale: 0.5}
       training_env_kwargs: {randomize_plant: {sensor_noise: null}}
       eval_episodes: 8
       validation: relative
