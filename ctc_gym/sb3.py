@@ -376,10 +376,7 @@ def observation_scales(venv: VecEnv) -> np.ndarray:
     """Per-entry scales [their units] of a :class:`NativeVecEnv`'s observation, from its layout."""
     from .envs.layout import observation_labels
 
-    inner = venv
-    while not isinstance(inner, NativeVecEnv):
-        inner = inner.venv
-    return np.array([unit_scale(u) for _, u in observation_labels(inner.venv.options)])
+    return np.array([unit_scale(u) for _, u in observation_labels(_native(venv).venv.options)])
 
 
 def symlog(x: np.ndarray, scales: np.ndarray) -> np.ndarray:
