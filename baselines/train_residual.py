@@ -54,7 +54,7 @@ import numpy as np
 import yaml
 
 from ctc_gym._io import atomic_path, atomic_write_text
-from ctc_gym.scoring import PRIMARY, summarize
+from ctc_gym.scoring import PRIMARY
 
 from .common import (
     PAIR_FILE,
@@ -91,6 +91,7 @@ _RUN_KEYS = {
     "reward_scale",
     "residual_penalty",
     "init_from",
+    "validation_scenarios",
 }
 #: The zoo's action noise (off-policy algorithms): turned into SB3's ``action_noise`` object.
 _NOISE_KEYS = {"noise_type", "noise_std"}
@@ -145,14 +146,20 @@ _EXTRA_KEYS = {
     "residual_penalty",
     "training_env_kwargs",
     "init_from",
+    "validation_scenarios",
 }
 #: Training rewards: the environment's, the log tracking reward (:class:`LogTrackingReward`), or its
 #: difference to the controller alone on the same episode (:class:`ControllerRelativeReward`).
 _REWARDS = ("env", "log_tracking", "relative_log")
-#: Validation scores: the primary metric itself, or its ratio to the controller's on the same
+#: Validation scores: the primary metric itself; its ratio to the controller's on the same
 #: episode (mean over the episodes; 1 = as good as the controller), for randomised scenarios where
-#: episodes differ by orders of magnitude in difficulty.
-_VALIDATIONS = ("absolute", "relative")
+#: episodes differ by orders of magnitude in difficulty; or ``no_harm``, that ratio on several
+#: scenarios (``validation_scenarios``) where a policy worse than the controller on the mean of
+#: any one scenario scores 1 + its worst scenario mean, above every policy that harms none.
+_VALIDATIONS = ("absolute", "relative", "no_harm")
+#: Episodes per validation scenario, and how many validation scenarios a run may name.
+_MAX_VALIDATION_EPISODES = 64
+_MAX_VALIDATION_SCENARIOS = 16
 _NORMALIZE_FLAGS = ("norm_obs", "norm_reward", "symlog", "freeze_obs")
 _NORMALIZE_KEYS = {*_NORMALIZE_FLAGS, "clip_obs", "clip_reward", "epsilon"}
 _POLICIES = ("MlpPolicy",)
@@ -282,6 +289,22 @@ def _mapping(v: Any) -> str | None:
     return None if isinstance(v, dict) else "a mapping"
 
 
+def _validation_scenarios(v: Any) -> str | None:
+    want = (
+        f"a mapping of 1 to {_MAX_VALIDATION_SCENARIOS} scenario names to episode counts in "
+        f"[1, {_MAX_VALIDATION_EPISODES}]"
+    )
+    if not isinstance(v, dict) or not 1 <= len(v) <= _MAX_VALIDATION_SCENARIOS:
+        return want
+    known = scenario_names()
+    for name, n in v.items():
+        if name not in known:
+            return f"{want}; {name!r} is not a scenario (known: {', '.join(known)})"
+        if not (_is_int(n) and 1 <= n <= _MAX_VALIDATION_EPISODES):
+            return f"{want}; {name}: {n!r}"
+    return None
+
+
 _CHECKS: dict[str, Callable[[Any], str | None]] = {
     "n_timesteps": _int(1),
     "n_envs": _int(1, 1024),
@@ -297,6 +320,7 @@ _CHECKS: dict[str, Callable[[Any], str | None]] = {
     "env_kwargs": _mapping,
     "training_env_kwargs": _mapping,
     "init_from": lambda v: None if isinstance(v, str) and v else "the path of an agent folder",
+    "validation_scenarios": _validation_scenarios,
     "policy_kwargs": _mapping,
     "n_steps": _int(1),
     "batch_size": _int(1),
@@ -334,6 +358,8 @@ def check_hyperparams(algo: str, hp: dict[str, Any], source: str) -> None:
     if set(hp) & _NOISE_KEYS and not _NOISE_KEYS <= set(hp):
         only = ", ".join(sorted(set(hp) & _NOISE_KEYS))
         raise UsageError(f"{source}: noise_type and noise_std go together; got only {only}")
+    if hp.get("validation") == "no_harm" and not hp.get("validation_scenarios"):
+        raise UsageError(f"{source}: validation no_harm needs validation_scenarios (scenario: episodes)")
     if algo == "ppo" and "n_steps" in hp and hp["n_steps"] * hp.get("n_envs", 1) < 2:
         got = f"{hp['n_steps']} * {hp.get('n_envs', 1)}"
         raise UsageError(f"{source}: n_steps * n_envs must be >= 2 for ppo; got {got}")
@@ -385,7 +411,8 @@ class _Trainer:
         self.args = args
         self.out = Path(args.out)
         self.reporter = reporter
-        self._ctc_scores: list[float] | None = None  # the controller's validation episodes
+        self._ctc_scores: dict[str, list[float]] | None = None  # the controller's, per scenario
+        self.last_parts: dict[str, float] = {}
         if args.algo not in ALGOS:
             raise UsageError(f"--algo must be one of {', '.join(ALGOS)}; got {args.algo!r}")
         known = scenario_names()
@@ -415,6 +442,18 @@ class _Trainer:
             except (TypeError, ValueError) as exc:
                 where = f"scenario {args.scenario} + config + --env-kwargs"
                 raise UsageError(f"{what} ({where}): {' '.join(str(exc).split())}") from None
+        own_id = scenario_env_id(RESIDUAL_ID, self.env_kwargs)
+        for name, (kwargs, _) in self.validation_sets().items():
+            if scenario_env_id(RESIDUAL_ID, kwargs) != own_id:
+                raise UsageError(
+                    f"validation_scenarios: {name} is on {scenario_env_id(RESIDUAL_ID, kwargs)}, "
+                    f"the training scenario on {own_id}"
+                )
+            try:
+                gym.make(own_id, **kwargs).close()
+            except (TypeError, ValueError) as exc:
+                problem = " ".join(str(exc).split())
+                raise UsageError(f"validation_scenarios: {name} + env_kwargs: {problem}") from None
         if args.resume:
             self._check_same_run()
 
@@ -489,9 +528,19 @@ class _Trainer:
         """What the validation score is: the primary metric or its ratio to the controller's."""
         return PRIMARY if self.hp.get("validation", "absolute") == "absolute" else f"{PRIMARY} / ctc's"
 
+    def validation_sets(self) -> dict[str, tuple[dict[str, Any], int]]:
+        """The validation episodes: scenario name -> (its gymnasium.make kwargs with this run's
+        ``env_kwargs``, episode count). The training scenario alone unless ``validation_scenarios``
+        names others (each on the training scenario's system)."""
+        named = self.hp.get("validation_scenarios")
+        if not named:
+            return {self.args.scenario: (self.env_kwargs, int(self.hp.get("eval_episodes", 2)))}
+        own = self.hp.get("env_kwargs") or {}
+        return {name: ({**load_scenario(name), **own}, int(n)) for name, n in named.items()}
+
     def validate(self, model, vecnorm) -> float:
-        """Mean primary score of the current deterministic policy on validation seeds."""
-        env = gym.make(scenario_env_id(RESIDUAL_ID, self.env_kwargs), **self.env_kwargs)
+        """The validation score of the current deterministic policy (see ``_VALIDATIONS``); the
+        per-scenario means of the latest call are in ``self.last_parts``."""
 
         class _P:
             def predict(self, obs, state=None, episode_start=None, deterministic=True):
@@ -499,19 +548,28 @@ class _Trainer:
                 a, _ = model.predict(o.astype(np.float32), deterministic=True)
                 return a, state
 
-        seeds = [VALIDATION_SEED + j for j in range(int(self.hp.get("eval_episodes", 2)))]
-        eps = [rollout(env, _P(), s).metrics() for s in seeds]
-        if self.hp.get("validation", "absolute") == "absolute":
-            return summarize(eps)[PRIMARY]["mean"]
-        if self._ctc_scores is None:  # the controller on the same episodes, once
+        class _Zero:  # a zero residual: the controller alone
+            def predict(self, obs, state=None, episode_start=None, deterministic=True):
+                return np.zeros(1, dtype=np.float32), state
 
-            class _Zero:  # a zero residual: the controller alone
-                def predict(self, obs, state=None, episode_start=None, deterministic=True):
-                    return np.zeros(1, dtype=np.float32), state
-
-            self._ctc_scores = [rollout(env, _Zero(), s).metrics()[PRIMARY] for s in seeds]
-        ratios = [e[PRIMARY] / max(c, 1e-12) for e, c in zip(eps, self._ctc_scores)]
-        return float(np.mean(ratios))
+        kind = self.hp.get("validation", "absolute")
+        if self._ctc_scores is None:
+            self._ctc_scores = {}
+        parts: dict[str, float] = {}
+        for name, (kwargs, n) in self.validation_sets().items():
+            env = gym.make(scenario_env_id(RESIDUAL_ID, kwargs), **kwargs)
+            seeds = [VALIDATION_SEED + j for j in range(n)]
+            scores = [rollout(env, _P(), s).metrics()[PRIMARY] for s in seeds]
+            if kind != "absolute":
+                if name not in self._ctc_scores:  # the controller on the same episodes, once
+                    self._ctc_scores[name] = [rollout(env, _Zero(), s).metrics()[PRIMARY] for s in seeds]
+                scores = [e / max(c, 1e-12) for e, c in zip(scores, self._ctc_scores[name])]
+            env.close()
+            parts[name] = float(np.mean(scores))
+        self.last_parts = parts
+        mean = float(np.mean(list(parts.values())))
+        worst = max(parts.values())
+        return 1.0 + worst if kind == "no_harm" and worst > 1.0 else mean
 
     def _load_checkpoint(self, ckpt_dir: Path, venv):
         """The newest checkpoint that loads, as (model, vecnorm, steps); None if there is none.
@@ -550,6 +608,8 @@ class _Trainer:
         from stable_baselines3.common.vec_env import VecNormalize
 
         cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[self.args.algo]
+        if not folder.is_absolute() and not folder.exists():  # relative: to here, else the repository
+            folder = ROOT / folder
         model_path, stats = folder / "best_model.zip", folder / "vecnormalize.pkl"
         for path in (model_path, stats):
             if not path.is_file():
@@ -631,7 +691,8 @@ class _Trainer:
                 if n >= self.next_eval:
                     self.next_eval += eval_freq
                     score = trainer.validate(self.model, vecnorm)
-                    append_eval(eval_csv, n, score)
+                    parts = trainer.last_parts if len(trainer.last_parts) > 1 else None
+                    append_eval(eval_csv, n, score, parts)
                     if score < self.best:
                         self.best = score
                         save_best(self.model, vecnorm, out, n)
@@ -763,13 +824,24 @@ def read_best(eval_csv: Path) -> float:
     return min(scores) if scores else float("inf")
 
 
-def append_eval(eval_csv: Path, steps: int, score: float) -> None:
-    rows = []
+def append_eval(eval_csv: Path, steps: int, score: float, parts: dict[str, float] | None = None) -> None:
+    """Add a validation row to eval.csv (rows from a later step, left by a run resumed from an
+    earlier checkpoint, are dropped); ``parts`` adds one column per validation scenario."""
+    rows: list[dict[str, Any]] = []
+    columns = ["timesteps", "score"]
     if eval_csv.is_file():
         with open(eval_csv, encoding="utf-8") as fh:
-            rows = [r for r in csv.DictReader(fh) if int(r["timesteps"]) < steps]
-    rows.append({"timesteps": steps, "score": score})
-    text = "timesteps,score\n" + "".join(f"{r['timesteps']},{float(r['score']):.6g}\n" for r in rows)
+            reader = csv.DictReader(fh)
+            columns = list(reader.fieldnames or columns)
+            rows = [r for r in reader if int(r["timesteps"]) < steps]
+    rows.append({"timesteps": steps, "score": score, **(parts or {})})
+    columns += [k for k in (parts or {}) if k not in columns]
+
+    def cell(r: dict[str, Any], k: str) -> str:
+        v = r.get(k)
+        return "" if v in (None, "") else str(int(v)) if k == "timesteps" else f"{float(v):.6g}"
+
+    text = ",".join(columns) + "\n" + "".join(",".join(cell(r, k) for k in columns) + "\n" for r in rows)
     atomic_write_text(eval_csv, text)
 
 

@@ -245,7 +245,6 @@ class LogTrackingReward(VecEnvWrapper):
         return obs, rew, done, infos
 
 
-
 def _native(venv: VecEnv) -> NativeVecEnv:
     inner = venv
     while not isinstance(inner, NativeVecEnv):
@@ -307,10 +306,7 @@ class ControllerRelativeReward(VecEnvWrapper):
         self._actions = np.zeros((venv.num_envs, 1))
 
     def _shadow_errors(self) -> np.ndarray:
-        sh = self._shadow
-        sh._autoreset_now = np.zeros(self.num_envs, dtype=bool)
-        info = sh._infos(np.zeros(self.num_envs, dtype=bool))
-        return np.stack([np.asarray(info[k], dtype=np.float64) for k in self._keys], axis=1)
+        return self._shadow.output_errors()
 
     def reset(self) -> np.ndarray:
         agent = self._native.venv

@@ -81,6 +81,8 @@ def test_vector_env_equals_single_envs(name, residual):
             np.testing.assert_array_equal(o, vo[i])
             assert (r, te, tr) == (vr[i], vte[i], vtr[i])
             np.testing.assert_array_equal(info["q"], vinfo["q"][i])
+            errors = [info[f"{o.name}_error"] for o in system.outputs]
+            np.testing.assert_array_equal(vec.unwrapped.output_errors()[i], errors)
         if (vte | vtr).any():
             break
 

@@ -61,6 +61,11 @@ def _one_line_error(p, needle):
         (["--scenario", "../scenarios/paper"], "unknown scenario"),  # a real file, outside the names
         (["--algo", "td3", "--hp", "{noise_std: 0.1}"], "noise_type"),
         (["--timesteps", "abc"], "--timesteps"),
+        (["--hp", "{validation_scenarios: {no_such: 1}}"], "validation_scenarios"),
+        (["--hp", "{validation_scenarios: {paper: 0}}"], "validation_scenarios"),
+        (["--hp", "{validation_scenarios: {paper: 65}}"], "validation_scenarios"),
+        (["--hp", "{validation_scenarios: {shaft: 1}}"], "validation_scenarios: shaft"),
+        (["--hp", "{validation: no_harm}"], "validation_scenarios"),
     ],
 )
 def test_bad_input_is_one_line_before_anything_is_written(extra, needle, tmp_path, capsys):

@@ -156,7 +156,7 @@ def test_training_config_accepts_the_new_keys_and_bounds_them():
         check_hyperparams("ppo", {"normalize": {"symlog": "yes"}}, "t")
 
 
-def test_training_episodes_of_the_generalist_leave_only_the_sensor_noise_out():
+def test_training_episodes_of_the_generalist_leave_the_sensor_noise_out_and_add_nominal_ones():
     from baselines.common import load_scenario
     from baselines.train_residual import deep_merge, load_hyperparams
 
@@ -165,7 +165,7 @@ def test_training_episodes_of_the_generalist_leave_only_the_sensor_noise_out():
     assert "sensor_noise" in scenario["randomize_plant"]
     assert "sensor_noise" not in train["randomize_plant"]
     rest = {k: v for k, v in scenario["randomize_plant"].items() if k != "sensor_noise"}
-    assert train["randomize_plant"] == rest
+    assert train["randomize_plant"] == {**rest, "nominal_probability": 0.5}
     assert {k: v for k, v in train.items() if k != "randomize_plant"} == {
         k: v for k, v in scenario.items() if k != "randomize_plant"
     }
@@ -201,3 +201,70 @@ def test_fine_tuning_from_an_agent_with_frozen_observation_statistics(tmp_path, 
     capsys.readouterr()
     bad = main([*argv, "--out", str(tmp_path / "x"), "--hp", f"{{init_from: '{tmp_path}'}}", "--no-progress"])
     assert bad == 2 and "init_from" in capsys.readouterr().err
+
+
+def test_no_harm_validation_ranks_every_harmless_policy_above_any_harmful_one(tmp_path):
+    """The no-harm score over several scenarios, against ratios computed here from independent
+    rollouts of the same seeds: the mean of the per-scenario mean ratios when no scenario is worse
+    than the controller, else 1 + the worst scenario mean; eval.csv gets one column per scenario."""
+    import argparse
+
+    from baselines.common import RESIDUAL_ID, load_scenario, rollout, scenario_env_id
+    from baselines.train_residual import VALIDATION_SEED, _Trainer, append_eval, read_best
+    from ctc_gym.scoring import PRIMARY
+
+    args = argparse.Namespace(
+        algo="ppo",
+        scenario="paper",
+        timesteps=1,
+        seed=0,
+        out=str(tmp_path),
+        resume=False,
+        env_kwargs=None,
+        hp={"validation": "no_harm", "validation_scenarios": {"paper": 1, "random_moves": 2}},
+    )
+    trainer = _Trainer(args)
+
+    class Vecnorm:  # identity statistics
+        def normalize_obs(self, obs):
+            return obs
+
+    class Const:  # a constant residual action
+        def __init__(self, a):
+            self.a = a
+
+        def predict(self, obs, deterministic=True):
+            return np.full(1, self.a, dtype=np.float32), None
+
+    def ratio(name, a, n):
+        kwargs = {**load_scenario(name), **(trainer.hp.get("env_kwargs") or {})}
+        env = gym.make(scenario_env_id(RESIDUAL_ID, kwargs), **kwargs)
+        out = []
+        for j in range(n):
+            mine = rollout(env, _Fixed(a), VALIDATION_SEED + j).metrics()[PRIMARY]
+            ctc = rollout(env, _Fixed(0.0), VALIDATION_SEED + j).metrics()[PRIMARY]
+            out.append(mine / ctc)
+        return float(np.mean(out))
+
+    zero = trainer.validate(Const(0.0), Vecnorm())
+    assert zero == pytest.approx(1.0, abs=1e-12)  # the controller itself: ratio 1 everywhere, no harm
+    push = trainer.validate(Const(0.3), Vecnorm())
+    parts = {"paper": ratio("paper", 0.3, 1), "random_moves": ratio("random_moves", 0.3, 2)}
+    assert trainer.last_parts == pytest.approx(parts, rel=1e-12)
+    assert max(parts.values()) > 1 and push == pytest.approx(1 + max(parts.values()), rel=1e-12)
+    csv_path = tmp_path / "eval.csv"
+    append_eval(csv_path, 10, zero, None)
+    append_eval(csv_path, 20, push, trainer.last_parts)
+    text = csv_path.read_text().splitlines()
+    assert text[0] == "timesteps,score,paper,random_moves" and text[1].startswith("10,1,")
+    assert read_best(csv_path) == pytest.approx(1.0)
+
+
+class _Fixed:
+    """A constant residual on the env's own observation (no normalisation)."""
+
+    def __init__(self, a: float) -> None:
+        self.a = a
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        return np.full(1, self.a, dtype=np.float32), state

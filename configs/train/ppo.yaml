@@ -36,16 +36,32 @@ ctc_gym:
     hard: {env_kwargs: {residual_scale: 3.0}}
     paper: {env_kwargs: {residual_scale: 0.2}}
     random_moves: {env_kwargs: {residual_scale: 0.2}}
-    # The generalist: plants, limits, delays, noise and moves drawn per episode, whose errors span
-    # four orders of magnitude: trained on the log tracking reward (0.5 mm scale), validated
-    # relative to the controller on 8 episodes of the whole scenario. Its training episodes leave
-    # the sensor noise out: trained with it, the residual does harm (validation ratio 1.6 at 1M
-    # steps); trained without it, it does better than the controller on noisy episodes too.
-    # Not yet a recipe that does no harm on the nominal plant: see the README's generalist table.
+    # The generalist: the random_moves specialist (nominal plant, random moves) trained on from
+    # there on the domain-randomised plants, half of the episodes on the nominal plant, with its
+    # observation statistics frozen (a running mean set by centimetre-error episodes squashes the
+    # nominal sub-millimetre errors: every agent trained from scratch on these plants did harm on
+    # the nominal task), a small learning rate and clip range, the log tracking reward (errors span
+    # four orders of magnitude), without sensor noise in training (with it the residual did harm),
+    # and the best model chosen by the no-harm score over every shipped cart-pole scenario.
     randomized:
-      env_kwargs: {residual_scale: 0.5}
-      training_env_kwargs: {randomize_plant: {sensor_noise: null}}
-      eval_episodes: 8
-      validation: relative
+      init_from: baselines/models/random_moves
+      env_kwargs: {residual_scale: 0.2}
+      training_env_kwargs: {randomize_plant: {sensor_noise: null, nominal_probability: 0.5}}
+      normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0, freeze_obs: true}
+      learning_rate: 5.0e-5
+      clip_range: 0.1
       reward: log_tracking
       reward_scale: 5.0e-4
+      eval_freq: 25000
+      validation: no_harm
+      validation_scenarios:
+        paper: 1
+        paper_saturated: 1
+        payload_heavy: 1
+        rope_long: 1
+        friction: 1
+        delayed: 1
+        hard: 1
+        noisy: 2
+        random_moves: 3
+        randomized: 8

@@ -16,7 +16,6 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from ..controller import STAT_CONVERGED, STAT_ITERATIONS
 from ..models.base import System
 from .batch import SimBatch
 from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory
@@ -193,9 +192,7 @@ class NatCoordEnv(gym.Env):
             info[key] = view.copy()
         info["saturated"] = bool(sim.sat[0])
         if opts.residual:
-            s = sim.stats[0]
-            info["newton_iterations"] = int(s[STAT_ITERATIONS])
-            info["newton_converged"] = bool(s[STAT_CONVERGED] > 0)
+            info["newton_iterations"], _, info["newton_converged"] = sim.newton_stats(0)
         if reset:
             info["trajectory"] = sim.entries[0]["trajectory"].to_dict()
             if opts.randomize_plant is not None:

@@ -216,13 +216,10 @@ class NatCoordVectorEnv(VectorEnv):
             self._filters.start(self._sim.obs, rows)
         return self._observations()
 
-    def _infos(self, terminated: np.ndarray | None) -> dict[str, Any]:
-        """The info of a step that ended the sub-envs in ``terminated``, or of a reset (None)."""
-        reset = terminated is None
+    def _info_block(self) -> np.ndarray:
+        """The float info entries of every sub-env at the current instant, (num_envs, K)."""
         sim = self._sim
-        B = self.num_envs
-        blk = np.empty((B, self._info_rows))
-        empty = sim.uctc[:0]
+        blk = np.empty((self.num_envs, self._info_rows))
         info_block(
             blk,
             self.options.h,
@@ -236,12 +233,27 @@ class NatCoordVectorEnv(VectorEnv):
             sim._tab,
             sim.pidx,
             *self._info_args,
-            sim.uctc if self.options.residual else empty,
+            sim.uctc if self.options.residual else sim.uctc[:0],
             sim.stats,
         )
         if self.options.system.servo is not None:  # outputs that are not coordinates
             col = dict(self._info_keys)[f"{self.options.system.outputs[0].name}_error"]
             general_errors(blk, self.options, sim.q, sim._tab, sim.pidx, sim.kstep, col)
+        return blk
+
+    def output_errors(self) -> np.ndarray:
+        """The true output errors of every sub-env now, (num_envs, l), in the outputs' units (the
+        ``<output>_error`` entries of ``info``, in the order of the system's outputs), without
+        building the info."""
+        at = dict(self._info_keys)
+        return self._info_block()[:, [at[f"{o.name}_error"] for o in self.options.system.outputs]]
+
+    def _infos(self, terminated: np.ndarray | None) -> dict[str, Any]:
+        """The info of a step that ended the sub-envs in ``terminated``, or of a reset (None)."""
+        reset = terminated is None
+        sim = self._sim
+        B = self.num_envs
+        blk = self._info_block()
         info: dict[str, Any] = {key: blk[:, at] for key, at in self._info_keys}
         info["saturated"] = sim.sat.copy()
         if self.options.residual:
