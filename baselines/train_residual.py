@@ -605,6 +605,7 @@ class _Trainer:
         """The model and normalisation of an agent folder (``init_from``), to train on from there
         with this run's hyper-parameters (learning rate, clip range, ...)."""
         from stable_baselines3 import PPO, SAC, TD3
+        from stable_baselines3.common.running_mean_std import RunningMeanStd
         from stable_baselines3.common.vec_env import VecNormalize
 
         cls = {"ppo": PPO, "sac": SAC, "td3": TD3}[self.args.algo]
@@ -622,6 +623,12 @@ class _Trainer:
             raise UsageError(f"init_from: {folder} does not load for this task ({_one_line(exc)})") from None
         vecnorm.training = True
         vecnorm.norm_reward = bool(norm_kwargs.get("norm_reward", vecnorm.norm_reward))
+        # The return statistics belong to the reward the agent was trained on, which this run may
+        # change (log tracking instead of the env's): loaded, a million steps of another scale
+        # would clip every new reward for most of the run. They start afresh; the observation
+        # statistics stay (and stay fixed with freeze_obs).
+        vecnorm.ret_rms = RunningMeanStd(shape=())
+        vecnorm.returns = np.zeros(vecnorm.num_envs)
         model.set_random_seed(self.args.seed)
         model.num_timesteps = 0  # this run's steps count from here
         return model, vecnorm

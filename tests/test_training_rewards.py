@@ -156,15 +156,15 @@ def test_training_config_accepts_the_new_keys_and_bounds_them():
         check_hyperparams("ppo", {"normalize": {"symlog": "yes"}}, "t")
 
 
-def test_training_episodes_of_the_generalist_leave_the_sensor_noise_out_and_add_nominal_ones():
+def test_training_episodes_of_the_generalist_leave_noise_and_limit_out_and_add_nominal_ones():
     from baselines.common import load_scenario
     from baselines.train_residual import deep_merge, load_hyperparams
 
     scenario = load_scenario("randomized")
     train = deep_merge(scenario, load_hyperparams("ppo", "randomized")["training_env_kwargs"])
-    assert "sensor_noise" in scenario["randomize_plant"]
-    assert "sensor_noise" not in train["randomize_plant"]
-    rest = {k: v for k, v in scenario["randomize_plant"].items() if k != "sensor_noise"}
+    assert {"sensor_noise", "force_limit"} <= set(scenario["randomize_plant"])
+    assert not {"sensor_noise", "force_limit"} & set(train["randomize_plant"])
+    rest = {k: v for k, v in scenario["randomize_plant"].items() if k not in ("sensor_noise", "force_limit")}
     assert train["randomize_plant"] == {**rest, "nominal_probability": 0.5}
     assert {k: v for k, v in train.items() if k != "randomize_plant"} == {
         k: v for k, v in scenario.items() if k != "randomize_plant"
@@ -173,6 +173,8 @@ def test_training_episodes_of_the_generalist_leave_the_sensor_noise_out_and_add_
     assert merged == {"a": {"b": 1, "d": 3}, "e": 4}
     env = NativeVecEnv(2, residual=True, **train)
     assert not env.venv.options.noise_possible
+    env.reset()
+    assert np.isinf(env.venv._sim.drawn[0]["force_limit"]).all()  # no force limit drawn
 
 
 def test_fine_tuning_from_an_agent_with_frozen_observation_statistics(tmp_path, capsys):
@@ -193,6 +195,9 @@ def test_fine_tuning_from_an_agent_with_frozen_observation_statistics(tmp_path, 
     with open(out / "checkpoints" / "vecnormalize_2048.pkl", "rb") as fh:
         after = pickle.load(fh).obs_rms
     assert np.array_equal(before.mean, after.mean) and np.array_equal(before.var, after.var)
+    with open(out / "checkpoints" / "vecnormalize_2048.pkl", "rb") as fh:
+        returns = pickle.load(fh).ret_rms  # started afresh: this run's 2048 rewards only
+    assert returns.count == pytest.approx(2048, abs=1)
     from stable_baselines3 import PPO
 
     old = PPO.load(src / "best_model.zip", device="cpu").policy.state_dict()

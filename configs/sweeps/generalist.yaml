@@ -4,14 +4,14 @@
 # relative to the controller's on every shipped cart-pole scenario, seeds 90000+), and the seed
 # shipped is the one with the best validation score at the end.
 #   python -m baselines.sweep --config configs/sweeps/generalist.yaml --out runs/sweeps/generalist
-# Two trials at a time on a 2-core machine (one core each); 1.5 M env-steps in all.
+# Two trials at a time on a 2-core machine (one core each); 0.5 M env-steps in all.
 name: generalist
 description: PPO generalist residual agent, domain-randomised plant, 5 seeds, held-out evaluation on seeds 100000-100009
 algos: [ppo]
 scenarios: [randomized]
 seeds: [0, 1, 2, 3, 4]
 timesteps:
-  default: 300000
+  default: 100000
 hyperparams: {}
 env_kwargs: {}
 num_samples: 1

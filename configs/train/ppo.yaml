@@ -37,22 +37,26 @@ ctc_gym:
     paper: {env_kwargs: {residual_scale: 0.2}}
     random_moves: {env_kwargs: {residual_scale: 0.2}}
     # The generalist: the random_moves specialist (nominal plant, random moves) trained on from
-    # there on the domain-randomised plants, half of the episodes on the nominal plant, with its
-    # observation statistics frozen (a running mean set by centimetre-error episodes squashes the
-    # nominal sub-millimetre errors: every agent trained from scratch on these plants did harm on
-    # the nominal task), a small learning rate and clip range, the log tracking reward (errors span
-    # four orders of magnitude), without sensor noise in training (with it the residual did harm),
-    # and the best model chosen by the no-harm score over every shipped cart-pole scenario.
+    # there on the domain-randomised plants, with its observation statistics frozen (a running
+    # mean set by centimetre-error episodes squashes the nominal sub-millimetre errors: every
+    # agent trained from scratch on these plants did harm on the nominal task), half of the
+    # training episodes on the nominal plant, a small learning rate and clip range, and the log
+    # tracking reward at a 0.05 mm scale (errors span four orders of magnitude). Its training
+    # episodes leave out the sensor noise (with it the residual did harm) and the force limit
+    # (under noise the limited controller chatters between the bounds, where a bounded residual
+    # added before the limit has no authority). The best model is chosen by the no-harm score
+    # over every shipped cart-pole scenario; past ~50k steps the nominal precision drifts.
     randomized:
       init_from: baselines/models/random_moves
       env_kwargs: {residual_scale: 0.2}
-      training_env_kwargs: {randomize_plant: {sensor_noise: null, nominal_probability: 0.5}}
+      training_env_kwargs:
+        randomize_plant: {sensor_noise: null, force_limit: null, nominal_probability: 0.5}
       normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0, freeze_obs: true}
-      learning_rate: 5.0e-5
+      learning_rate: 1.0e-4
       clip_range: 0.1
       reward: log_tracking
-      reward_scale: 5.0e-4
-      eval_freq: 25000
+      reward_scale: 5.0e-5
+      eval_freq: 12500
       validation: no_harm
       validation_scenarios:
         paper: 1
