@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Train the shipped residual agents again: each is the command in baselines/models/<scenario>/command.txt
+# Train the shipped residual agents again: each is the command in baselines/models/<name>/command.txt
 # (PPO, configs/train/ppo.yaml, the seed the multi-seed sweep configs/sweeps/shipped.yaml selected),
 # two at a time, resumable: rerunning continues every run from its newest checkpoint (--resume).
 # Logs: runs/<run>/train.log. Ship a result with
@@ -20,4 +20,7 @@ run runs/ppo_friction_s0 --algo ppo --scenario friction --timesteps 2000000 --se
 wait
 run runs/ppo_paper_saturated_s3 --algo ppo --scenario paper_saturated --timesteps 3000000 --seed 3 &
 run runs/ppo_hard_s0 --algo ppo --scenario hard --timesteps 2000000 --seed 0 --env-kwargs '{residual_scale: 3.0}' &
+wait
+# The generalist trains on from the shipped random_moves agent (init_from in ppo.yaml's randomized block).
+run runs/ppo_randomized_s2 --algo ppo --scenario randomized --timesteps 100000 --seed 2 &
 wait

@@ -8,8 +8,9 @@ two fresh subprocesses for one env id:
 
 and Gymnasium's ``CartPole-v1`` through the same steps as the yardstick. Each process measures
 import + ``gymnasium.make`` + first ``reset`` + first ``step`` [s] (wall clock and CPU time: on a
-shared machine the CPU time is the steadier figure) and lists what numba compiled or loaded,
-per kernel, from numba's compile events (inclusive of the kernels compiled inside it).
+shared machine the CPU time is the steadier figure) and lists what numba compiled, per
+kernel, from numba's compile events (inclusive of the kernels compiled inside it; a kernel
+loaded from the cache fires no event, so a warm process lists none).
 ``--source DIR`` measures another checkout of the package (e.g. the previous commit, exported
 to a folder) in the same run, for a before/after table.
 """

@@ -143,16 +143,17 @@ def test_train_smoke_and_resume_continues(tmp_path):
 def test_shipped_models_load_and_run(path, tmp_path):
     import gymnasium as gym
     import numpy as np
+    import yaml
 
     from baselines.common import RESIDUAL_ID, AgentPolicy, load_scenario, rollout
 
     agent = AgentPolicy(path)
-    scenario = Path(path).name
+    scenario = yaml.safe_load((Path(path) / "args.yml").read_text())["scenario"]  # trained on
     env = gym.make(RESIDUAL_ID, **{**load_scenario(scenario), **agent.env_kwargs})
     rec = rollout(env, agent, seed=123)
     m = rec.metrics()
     assert m["steps"] == 1500 and np.isfinite(m["rms_x2_error_mm"])
-    assert (MODEL_DIR / scenario / "vecnormalize.pkl").is_file()
+    assert (MODEL_DIR / Path(path).name / "vecnormalize.pkl").is_file()
 
 
 def test_lqr_baseline_tracks_and_refuses_other_envs():

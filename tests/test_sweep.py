@@ -81,7 +81,9 @@ def test_shipped_sweep_config_is_valid_with_five_seeds():
     spec = load_sweep(ROOT / "configs" / "sweeps" / "shipped.yaml")
     assert len(spec["seeds"]) >= 5
     shipped = sorted(p.name for p in (ROOT / "baselines" / "models").iterdir() if p.is_dir())
-    assert set(shipped) <= set(spec["scenarios"])
+    assert set(shipped) - {"generalist"} <= set(spec["scenarios"])  # the specialists
+    generalist = load_sweep(ROOT / "configs" / "sweeps" / "generalist.yaml")
+    assert len(generalist["seeds"]) >= 5 and generalist["scenarios"] == ["randomized"]
 
 
 def test_max_concurrent_is_refused_on_resume(tmp_path):

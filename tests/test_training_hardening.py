@@ -20,6 +20,8 @@ from baselines import train_residual as tr
 from baselines.common import MODEL_DIR, AgentPolicy, UsageError
 
 ROOT = Path(__file__).resolve().parents[1]
+#: Shipped agents not named after the scenario they were trained on.
+TRAINED_ON = {"generalist": "randomized"}
 #: A PPO recipe small enough for tests: 256 steps per update, a checkpoint every update.
 TINY = "{n_steps: 32, batch_size: 64, n_epochs: 1, eval_freq: 512, eval_episodes: 1, checkpoint_freq: 256}"
 
@@ -366,10 +368,13 @@ def test_shipped_command_reproduces_the_agents_recipe(name):
     recorded = yaml.safe_load((folder / "args.yml").read_text())
     for key in ("algo", "scenario", "seed", "timesteps"):
         assert getattr(args, key) == recorded[key], key
-    assert args.algo == (folder / "algo.txt").read_text().strip() and args.scenario == name
+    assert args.algo == (folder / "algo.txt").read_text().strip()
+    assert args.scenario == TRAINED_ON.get(name, name)  # a specialist is named after its scenario
     hp = dict(tr._Trainer(args).hp)
     assert hp.pop("n_timesteps") == recorded["timesteps"]
-    assert hp == yaml.safe_load((folder / "config.yml").read_text())
+    config = yaml.safe_load((folder / "config.yml").read_text())
+    assert config.pop("n_timesteps", recorded["timesteps"]) == recorded["timesteps"]  # newer runs record it
+    assert hp == config
 
 
 def test_train_shipped_sh_runs_the_shipped_commands():

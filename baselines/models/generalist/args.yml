@@ -1,0 +1,9 @@
+algo: ppo
+env_kwargs: null
+hp: null
+no_progress: true
+out: /tmp/ray/session_2026-12-20_14-33-51_602250_10092/artifacts/2026-12-20_14-33-56/tune/driver_artifacts/ppo_randomized_s2_631b7_00002/run
+resume: false
+scenario: randomized
+seed: 2
+timesteps: 100000

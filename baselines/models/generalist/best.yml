@@ -1,0 +1,3 @@
+timesteps: 37504
+best_model.zip: 6f144c6f81727d9d38b2eff596cd860bfe7c57dd72c30590b9c02a168f13605d
+vecnormalize.pkl: bbce9a6b0977bc58fa69b33c55e3aa7d53fc8a4307cc7d9755519be7772a95c7

@@ -1,0 +1,1 @@
+residual_scale: 0.2
