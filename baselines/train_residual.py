@@ -480,14 +480,13 @@ class _Trainer:
                     )
 
     def make_vec_env(self, seed: int):
-        """The native vector env (all sub-envs in one compiled call) behind SB3's VecEnv API."""
-        from stable_baselines3.common.vec_env import VecMonitor
-
+        """The native vector env (all sub-envs in one compiled call) behind SB3's VecEnv API. It
+        reports episode returns of the environment's own reward as ``Monitor`` does (no
+        ``VecMonitor`` needed), beneath any training reward wrapped around it."""
         from ctc_gym.sb3 import NativeVecEnv
 
         venv = NativeVecEnv(int(self.hp.get("n_envs", 1)), residual=True, **self.train_env_kwargs)
         venv.seed(1000 * seed)
-        venv = VecMonitor(venv)  # episode returns of the environment's own reward
         reward = self.hp.get("reward", "env")
         scale = float(self.hp.get("reward_scale", 5e-4))
         penalty = self.hp.get("residual_penalty")

@@ -1,6 +1,8 @@
 """The training-side wrappers of the generalist: the reward relative to the controller alone on
 the same episode, the log reward's residual penalty, and the symlog observation normaliser."""
 
+import warnings
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -189,7 +191,10 @@ def test_fine_tuning_from_an_agent_with_frozen_observation_statistics(tmp_path, 
         "freeze_obs: true}, n_steps: 128, eval_freq: 1024, eval_episodes: 1, learning_rate: 1.0e-4}"
     )
     argv = ["--algo", "ppo", "--scenario", "random_moves", "--timesteps", "2048", "--seed", "0"]
-    assert main([*argv, "--out", str(out), "--hp", hp, "--no-progress"]) == 0
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert main([*argv, "--out", str(out), "--hp", hp, "--no-progress"]) == 0
+    assert not [w for w in caught if "Monitor" in str(w.message)]  # no double episode statistics
     with open(src / "vecnormalize.pkl", "rb") as fh:
         before = pickle.load(fh).obs_rms
     with open(out / "checkpoints" / "vecnormalize_2048.pkl", "rb") as fh:
