@@ -60,6 +60,7 @@ from .common import (
     PAIR_FILE,
     RESIDUAL_ID,
     ROOT,
+    ReferenceControllerPolicy,
     UsageError,
     _one_line,
     _sha256,
@@ -411,7 +412,7 @@ class _Trainer:
         self.args = args
         self.out = Path(args.out)
         self.reporter = reporter
-        self._ctc_scores: dict[str, list[float]] | None = None  # the controller's, per scenario
+        self._ctc_scores: dict[str, list[float]] = {}  # the controller's validation episodes
         self.last_parts: dict[str, float] = {}
         if args.algo not in ALGOS:
             raise UsageError(f"--algo must be one of {', '.join(ALGOS)}; got {args.algo!r}")
@@ -442,8 +443,10 @@ class _Trainer:
             except (TypeError, ValueError) as exc:
                 where = f"scenario {args.scenario} + config + --env-kwargs"
                 raise UsageError(f"{what} ({where}): {' '.join(str(exc).split())}") from None
+        self.validation_sets = self._validation_sets()  # scenario -> (kwargs, episodes), read once
         own_id = scenario_env_id(RESIDUAL_ID, self.env_kwargs)
-        for name, (kwargs, _) in self.validation_sets().items():
+        named = self.validation_sets if self.hp.get("validation_scenarios") else {}  # the rest: checked above
+        for name, (kwargs, _) in named.items():
             if scenario_env_id(RESIDUAL_ID, kwargs) != own_id:
                 raise UsageError(
                     f"validation_scenarios: {name} is on {scenario_env_id(RESIDUAL_ID, kwargs)}, "
@@ -527,7 +530,7 @@ class _Trainer:
         """What the validation score is: the primary metric or its ratio to the controller's."""
         return PRIMARY if self.hp.get("validation", "absolute") == "absolute" else f"{PRIMARY} / ctc's"
 
-    def validation_sets(self) -> dict[str, tuple[dict[str, Any], int]]:
+    def _validation_sets(self) -> dict[str, tuple[dict[str, Any], int]]:
         """The validation episodes: scenario name -> (its gymnasium.make kwargs with this run's
         ``env_kwargs``, episode count). The training scenario alone unless ``validation_scenarios``
         names others (each on the training scenario's system)."""
@@ -547,21 +550,17 @@ class _Trainer:
                 a, _ = model.predict(o.astype(np.float32), deterministic=True)
                 return a, state
 
-        class _Zero:  # a zero residual: the controller alone
-            def predict(self, obs, state=None, episode_start=None, deterministic=True):
-                return np.zeros(1, dtype=np.float32), state
-
         kind = self.hp.get("validation", "absolute")
-        if self._ctc_scores is None:
-            self._ctc_scores = {}
         parts: dict[str, float] = {}
-        for name, (kwargs, n) in self.validation_sets().items():
+        for name, (kwargs, n) in self.validation_sets.items():
             env = gym.make(scenario_env_id(RESIDUAL_ID, kwargs), **kwargs)
             seeds = [VALIDATION_SEED + j for j in range(n)]
             scores = [rollout(env, _P(), s).metrics()[PRIMARY] for s in seeds]
             if kind != "absolute":
                 if name not in self._ctc_scores:  # the controller on the same episodes, once
-                    self._ctc_scores[name] = [rollout(env, _Zero(), s).metrics()[PRIMARY] for s in seeds]
+                    self._ctc_scores[name] = [
+                        rollout(env, ReferenceControllerPolicy(), s).metrics()[PRIMARY] for s in seeds
+                    ]
                 scores = [e / max(c, 1e-12) for e, c in zip(scores, self._ctc_scores[name])]
             env.close()
             parts[name] = float(np.mean(scores))

@@ -239,13 +239,6 @@ def test_no_harm_validation_ranks_every_harmless_policy_above_any_harmful_one(tm
         def normalize_obs(self, obs):
             return obs
 
-    class Const:  # a constant residual action
-        def __init__(self, a):
-            self.a = a
-
-        def predict(self, obs, deterministic=True):
-            return np.full(1, self.a, dtype=np.float32), None
-
     def ratio(name, a, n):
         kwargs = {**load_scenario(name), **(trainer.hp.get("env_kwargs") or {})}
         env = gym.make(scenario_env_id(RESIDUAL_ID, kwargs), **kwargs)
@@ -256,9 +249,9 @@ def test_no_harm_validation_ranks_every_harmless_policy_above_any_harmful_one(tm
             out.append(mine / ctc)
         return float(np.mean(out))
 
-    zero = trainer.validate(Const(0.0), Vecnorm())
+    zero = trainer.validate(_Fixed(0.0), Vecnorm())
     assert zero == pytest.approx(1.0, abs=1e-12)  # the controller itself: ratio 1 everywhere, no harm
-    push = trainer.validate(Const(0.3), Vecnorm())
+    push = trainer.validate(_Fixed(0.3), Vecnorm())
     parts = {"paper": ratio("paper", 0.3, 1), "random_moves": ratio("random_moves", 0.3, 2)}
     assert trainer.last_parts == pytest.approx(parts, rel=1e-12)
     assert max(parts.values()) > 1 and push == pytest.approx(1 + max(parts.values()), rel=1e-12)
