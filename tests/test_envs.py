@@ -396,6 +396,17 @@ def test_threaded_vector_step_equals_the_serial_one():
     finally:
         numba.set_num_threads(threads)
     np.testing.assert_array_equal(runs[0], runs[1])
+    # The parallel loop must call the serial step with signed integers: with prange's unsigned
+    # index as the scratch slot, numba compiled a second step whose index arithmetic ran in
+    # float64 (the same results at twice the cost, which no equality test sees). A kernel loaded
+    # from the cache records no callee types, so the loop is typed anew here (not run: no env is
+    # active).
+    chunks = env._sim.ek.step_chunks
+    numba.njit(parallel=True)(chunks.py_func)(1, np.zeros(n, dtype=bool), *env._sim._world())
+    callee = chunks.py_func.__globals__["step_range"]
+    assert callee.signatures
+    for sig in callee.signatures:
+        assert [str(t) for t in sig[:3]] == ["int64"] * 3, sig[:3]
 
 
 @pytest.mark.parametrize("stem", ["CartPoleNatCoordResidual", "CraneHoistNatCoord"])

@@ -421,6 +421,10 @@ def step_chunks(nchunks, active, F, I, sat, mats, wm, tab, noise):  # noqa: E741
     B = active.shape[0]
     size = (B + nchunks - 1) // nchunks
     for c in prange(nchunks):
-        lo = c * size
+        # prange's index is unsigned, and numba promotes unsigned-with-signed integer arithmetic
+        # to float64: as the scratch slot it made every index computation of the step a float
+        # conversion (twice the per-env cost). Signed from here on.
+        sc = np.int64(c)
+        lo = sc * size
         hi = min(B, lo + size)
-        step_range(lo, hi, c, active, F, I, sat, mats, wm, tab, noise)
+        step_range(lo, hi, sc, active, F, I, sat, mats, wm, tab, noise)
