@@ -350,43 +350,26 @@ class SimBatch:
         yc = np.ascontiguousarray(np.stack([row[lay["pos"]], row[lay["vel"]], row[lay["acc"]]]))
         # The controller's memory starts from the measurement made consistent with its own model
         # (a plant with another rope length is measured off the model's constraint).
-        if self.general:
-            ok = self.ck.reset(
-                self.w[b],
-                self.w_prev[b],
-                self.qu_prev[b],
-                self.yu_prev[b],
-                self.level,
-                mq,
-                mv,
-                yc,
-                self.pn,
-                self.minvn,
-                opts.h,
-                opts.tol_residual,
-                opts.max_iterations,
-                self._cws0,
-                self._cwm0,
-                self._ciws0,
-            )
-        else:
-            ok = self.ck.reset(
-                self.w[b],
-                self.w_prev[b],
-                self.qu_prev[b],
-                self.yu_prev[b],
-                mq,
-                mv,
-                yc,
-                self.pn,
-                self.minvn,
-                opts.h,
-                opts.tol_residual,
-                opts.max_iterations,
-                self._cws0,
-                self._cwm0,
-                self._ciws0,
-            )
+        # The general controller (servo constraints) also takes its level after the memory.
+        level = (self.level,) if self.general else ()
+        ok = self.ck.reset(
+            self.w[b],
+            self.w_prev[b],
+            self.qu_prev[b],
+            self.yu_prev[b],
+            *level,
+            mq,
+            mv,
+            yc,
+            self.pn,
+            self.minvn,
+            opts.h,
+            opts.tol_residual,
+            opts.max_iterations,
+            self._cws0,
+            self._cwm0,
+            self._ciws0,
+        )
         if ok < 0:
             raise RuntimeError("the controller cannot start from the initial measurement")
         self.stats[b] = 0.0

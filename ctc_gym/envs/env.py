@@ -23,7 +23,8 @@ from .layout import (
     ObservationFilters,
     general_errors,
     info_block,
-    info_columns,
+    info_block_args,
+    info_block_columns,
     info_index,
     observation_slices,
     observation_space,
@@ -76,13 +77,7 @@ class NatCoordEnv(gym.Env):
         self._info_names = [k for k, _ in scalars]
         self._info_pick = operator.itemgetter(*[at for _, at in scalars])
         self._info_views = self._views()
-        errors, refs = info_columns(opts.nominal, opts.system)
-        fref = table_columns(opts.nominal)["force_ref"]
-        self._info_args = (
-            np.array([(c, col) for _, c, col in errors], dtype=np.int64).reshape(-1, 2),
-            np.array([col for _, col in refs], dtype=np.int64),
-            np.arange(fref.start, fref.stop, dtype=np.int64),
-        )
+        self._info_args = info_block_columns(opts)
 
     def _views(self) -> list[tuple[str, np.ndarray]]:
         """The array-valued info entries as views of the info row (copied into each info)."""
@@ -157,33 +152,12 @@ class NatCoordEnv(gym.Env):
             self.render()
         return self._observation(), reward, terminated, truncated, info
 
-    def _info_call(self) -> tuple:
-        """The arguments of :func:`~ctc_gym.envs.layout.info_block` (built again after a reset:
-        a new episode table can reallocate the simulation's tables)."""
-        sim, opts = self._sim, self.options
-        return (
-            self._info_row,
-            opts.h,
-            sim.kstep,
-            self._steps,
-            sim.q,
-            sim.v,
-            sim.applied,
-            sim.cres,
-            sim.rew,
-            sim._tab,
-            sim.pidx,
-            *self._info_args,
-            sim.uctc if opts.residual else sim.uctc[:0],
-            sim.stats,
-        )
-
     def _info(self, reset: bool = False) -> dict[str, Any]:
         """The info of the current instant (:func:`~ctc_gym.envs.layout.info_fields`)."""
         sim, opts = self._sim, self.options
         blk = self._info_row
         if reset or self._info_args_now is None:
-            self._info_args_now = self._info_call()
+            self._info_args_now = info_block_args(self._info_row, sim, self._info_args)
         info_block(*self._info_args_now)
         if self._err_col is not None:  # outputs that are not coordinates
             general_errors(blk, opts, sim.q, sim._tab, sim.pidx, sim.kstep, self._err_col)

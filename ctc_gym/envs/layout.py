@@ -19,6 +19,7 @@ from . import _kernels as K  # noqa: N812 - short name for the kernel module
 
 if TYPE_CHECKING:
     from ..models.base import NatCoordModel
+    from .batch import SimBatch
     from .core import EnvOptions
 
 #: Bound of the unbounded observation entries (an episode that would leave it ends, clipped).
@@ -249,6 +250,41 @@ def info_columns(model: NatCoordModel, system=None) -> tuple[list, list]:
     refs = [(f"{names[j]}_ref", lay["q_ref"].start + j) for j in model.uncontrolled]
     refs += [(f"{d}_ref", lay["derived_ref"].start + j) for j, d in enumerate(model.derived_names)]
     return errors, refs
+
+
+def info_block_args(out: np.ndarray, sim: SimBatch, columns: tuple[np.ndarray, ...]) -> tuple:
+    """The arguments of :func:`info_block` writing the float info of batch ``sim`` into ``out``
+    (B, K); ``columns`` is :func:`info_block_columns` of its options. The tuple holds the batch's
+    arrays themselves, so it stays valid until a reset reallocates the tables."""
+    opts = sim.opts
+    return (
+        out,
+        opts.h,
+        sim.kstep,
+        opts.steps,
+        sim.q,
+        sim.v,
+        sim.applied,
+        sim.cres,
+        sim.rew,
+        sim._tab,
+        sim.pidx,
+        *columns,
+        sim.uctc if opts.residual else sim.uctc[:0],
+        sim.stats,
+    )
+
+
+def info_block_columns(opts: EnvOptions) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The column tables :func:`info_block` takes for ``opts``: ``err`` (E, 2), ``refs`` (R,) and
+    ``fref`` (l,) int64."""
+    errors, refs = info_columns(opts.nominal, opts.system)
+    fref = table_columns(opts.nominal)["force_ref"]
+    return (
+        np.array([(c, col) for _, c, col in errors], dtype=np.int64).reshape(-1, 2),
+        np.array([col for _, col in refs], dtype=np.int64),
+        np.arange(fref.start, fref.stop, dtype=np.int64),
+    )
 
 
 @njit(cache=True)

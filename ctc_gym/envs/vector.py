@@ -20,7 +20,8 @@ from .layout import (
     ObservationFilters,
     general_errors,
     info_block,
-    info_columns,
+    info_block_args,
+    info_block_columns,
     info_index,
     observation_slices,
     observation_space,
@@ -122,15 +123,9 @@ class NatCoordVectorEnv(VectorEnv):
         self._all_true = np.ones(self.num_envs, dtype=bool)
         self._all_true.setflags(write=False)
         self._clipped = np.zeros(self.num_envs, dtype=bool)
-        errors, refs = info_columns(opts.nominal, opts.system)
-        fref = table_columns(opts.nominal)["force_ref"]
         self._info_rows, self._info_keys = info_index(opts)
         self._masks: dict[tuple[bool, bool], dict[str, np.ndarray]] = {}
-        self._info_args = (
-            np.array([(c, col) for _, c, col in errors], dtype=np.int64).reshape(-1, 2),
-            np.array([col for _, col in refs], dtype=np.int64),
-            np.arange(fref.start, fref.stop, dtype=np.int64),
-        )
+        self._info_args = info_block_columns(opts)
         self._renderer = None
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -220,22 +215,7 @@ class NatCoordVectorEnv(VectorEnv):
         """The float info entries of every sub-env at the current instant, (num_envs, K)."""
         sim = self._sim
         blk = np.empty((self.num_envs, self._info_rows))
-        info_block(
-            blk,
-            self.options.h,
-            sim.kstep,
-            self.options.steps,
-            sim.q,
-            sim.v,
-            sim.applied,
-            sim.cres,
-            sim.rew,
-            sim._tab,
-            sim.pidx,
-            *self._info_args,
-            sim.uctc if self.options.residual else sim.uctc[:0],
-            sim.stats,
-        )
+        info_block(*info_block_args(blk, sim, self._info_args))
         if self.options.system.servo is not None:  # outputs that are not coordinates
             col = dict(self._info_keys)[f"{self.options.system.outputs[0].name}_error"]
             general_errors(blk, self.options, sim.q, sim._tab, sim.pidx, sim.kstep, col)
