@@ -21,6 +21,7 @@ from .batch import SimBatch
 from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory
 from .layout import (
     ObservationFilters,
+    general_error_column,
     general_errors,
     info_block,
     info_block_args,
@@ -70,14 +71,13 @@ class NatCoordEnv(gym.Env):
         width, self._info_keys = info_index(opts)
         self._info_args_now: tuple | None = None
         self._steps = opts.steps
-        first = dict(self._info_keys).get(f"{opts.system.outputs[0].name}_error")
-        self._err_col = first if opts.system.servo is not None else None
+        self._err_col = general_error_column(opts, self._info_keys)
         self._info_row = np.empty((1, width))
         scalars = [(k, at) for k, at in self._info_keys if isinstance(at, int)]
         self._info_names = [k for k, _ in scalars]
         self._info_pick = operator.itemgetter(*[at for _, at in scalars])
         self._info_views = self._views()
-        self._info_args = info_block_columns(opts)
+        self._info_columns = info_block_columns(opts)
 
     def _views(self) -> list[tuple[str, np.ndarray]]:
         """The array-valued info entries as views of the info row (copied into each info)."""
@@ -157,7 +157,7 @@ class NatCoordEnv(gym.Env):
         sim, opts = self._sim, self.options
         blk = self._info_row
         if reset or self._info_args_now is None:
-            self._info_args_now = info_block_args(self._info_row, sim, self._info_args)
+            self._info_args_now = info_block_args(self._info_row, sim, self._info_columns)
         info_block(*self._info_args_now)
         if self._err_col is not None:  # outputs that are not coordinates
             general_errors(blk, opts, sim.q, sim._tab, sim.pidx, sim.kstep, self._err_col)

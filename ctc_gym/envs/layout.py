@@ -327,6 +327,14 @@ def info_block(out, h, kstep, nref, q, v, applied, cres, rew, tab, pidx, err, re
             out[b, o + nl] = stats[b, 1]
 
 
+def general_error_column(opts: EnvOptions, keys: list[tuple[str, int | slice]]) -> int | None:
+    """The float-info column (``keys`` from :func:`info_index`) from which :func:`general_errors`
+    writes the output errors, or None where the outputs are coordinates (no general servo)."""
+    if opts.system.servo is None:
+        return None
+    return dict(keys)[f"{opts.system.outputs[0].name}_error"]
+
+
 def general_errors(blk: np.ndarray, opts: EnvOptions, q: np.ndarray, tab, pidx, kstep, col: int) -> None:
     """The output errors h(q) − p of a system with a general servo, into columns ``col`` … of the
     float info ``blk`` (B, K), wrapped for angular outputs; ``q`` (B, n) the true coordinates."""

@@ -18,6 +18,7 @@ from .batch import SimBatch
 from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory
 from .layout import (
     ObservationFilters,
+    general_error_column,
     general_errors,
     info_block,
     info_block_args,
@@ -125,7 +126,8 @@ class NatCoordVectorEnv(VectorEnv):
         self._clipped = np.zeros(self.num_envs, dtype=bool)
         self._info_rows, self._info_keys = info_index(opts)
         self._masks: dict[tuple[bool, bool], dict[str, np.ndarray]] = {}
-        self._info_args = info_block_columns(opts)
+        self._info_columns = info_block_columns(opts)
+        self._err_col = general_error_column(opts, self._info_keys)
         self._renderer = None
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -215,10 +217,9 @@ class NatCoordVectorEnv(VectorEnv):
         """The float info entries of every sub-env at the current instant, (num_envs, K)."""
         sim = self._sim
         blk = np.empty((self.num_envs, self._info_rows))
-        info_block(*info_block_args(blk, sim, self._info_args))
-        if self.options.system.servo is not None:  # outputs that are not coordinates
-            col = dict(self._info_keys)[f"{self.options.system.outputs[0].name}_error"]
-            general_errors(blk, self.options, sim.q, sim._tab, sim.pidx, sim.kstep, col)
+        info_block(*info_block_args(blk, sim, self._info_columns))
+        if self._err_col is not None:  # outputs that are not coordinates
+            general_errors(blk, self.options, sim.q, sim._tab, sim.pidx, sim.kstep, self._err_col)
         return blk
 
     def output_errors(self) -> np.ndarray:
