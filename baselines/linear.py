@@ -13,6 +13,8 @@ from typing import Any
 
 import numpy as np
 
+from ctc_gym._abi import as_array
+
 
 def linear_model(m1: float, m2: float, L: float, g: float, c: float, h: float) -> tuple[np.ndarray, ...]:
     """The cart-pole linearised about the hanging rope in s = [x1, ψ, ẋ1, ψ̇] (m, rad, m/s,
@@ -73,7 +75,7 @@ def output_function(system: Any, model: Any):
 
     def h(q: np.ndarray) -> np.ndarray:
         out = np.empty(model.l)
-        servo.output(np.ascontiguousarray(q, dtype=np.float64), params, out)
+        servo.output(as_array("output_function", "q", q, model.n), params, out)
         return out
 
     return h

@@ -39,6 +39,7 @@ import numpy as np
 from numba import prange
 
 from . import _linalg
+from ._abi import as_array
 from ._jit import source_tag, specialize
 from ._linalg import (
     cond1_from_lu,
@@ -737,22 +738,22 @@ class ComputedTorqueController(LastStepMixin):
         self.tol_residual = positive("controller.tol_residual", tol_residual)
         self.tol_step = positive("controller.tol_step", tol_step)
         self.max_iterations = positive_int("controller.max_iterations", max_iterations)
-        self._k = controller_kernels(model.kernels, model.controlled, model.n, model.m)
+        from .control import ControllerBinding  # (it builds on this module)
+
+        #: The kernels, memory and workspace sizes of this model's controller, and checked calls.
+        self._ctrl = ControllerBinding(model)
+        self._k = self._ctrl.kernels
         self._p = np.ascontiguousarray(model.params, dtype=np.float64)
         self._minv = np.ascontiguousarray(model.mass_inv)
-        n, l, m = model.n, model.l, model.m
-        self._w = np.zeros(n + m)
-        self._w_prev = np.zeros(history_size(n, m))
-        self._qu_prev = np.zeros(n - l)
-        self._yu_prev = np.zeros(n - l)
+        n, l = model.n, model.l  # noqa: E741
+        self._mem = self._ctrl.memory()
+        self._w, self._w_prev, self._qu_prev, self._yu_prev = self._mem
         self._qdes = np.full(n, np.nan)
         self._ydes = np.full(n, np.nan)
         self._stats = np.zeros(NUM_STATS)
         self._yc = np.zeros((3, l))
-        ws_shape, wm_shape = workspace_shapes(n, m, l)
-        self._ws = np.zeros(ws_shape)
-        self._wm = np.zeros(wm_shape)
-        self._iws = np.zeros(n + m, dtype=np.int64)
+        self._work = self._ctrl.workspace()
+        self._ws, self._wm, self._iws = self._work
         self._is_reset = False
         self._u_slice = slice(n - l, n)
 
@@ -775,11 +776,8 @@ class ComputedTorqueController(LastStepMixin):
             yc[0], yc[1] = q[list(self.model.controlled)], v[list(self.model.controlled)]
         else:
             yc = self._desired(desired)
-        it = self._k.reset(
-            self._w,
-            self._w_prev,
-            self._qu_prev,
-            self._yu_prev,
+        it = self._ctrl.reset(
+            self._mem,
             q,
             v,
             yc,
@@ -788,9 +786,7 @@ class ComputedTorqueController(LastStepMixin):
             self.h,
             self.tol_residual,
             self.max_iterations,
-            self._ws,
-            self._wm,
-            self._iws,
+            self._work,
         )
         if it < 0:
             self._is_reset = False
@@ -826,11 +822,8 @@ class ComputedTorqueController(LastStepMixin):
             raise RuntimeError("call reset(q, qdot) before the first step")
         q, v = self._measurement(q, qdot)
         yc = self._desired(desired)
-        self._k.step(
-            self._w,
-            self._w_prev,
-            self._qu_prev,
-            self._yu_prev,
+        self._ctrl.step(
+            self._mem,
             yc,
             q,
             v,
@@ -846,9 +839,7 @@ class ComputedTorqueController(LastStepMixin):
             self._qdes,
             self._ydes,
             self._stats,
-            self._ws,
-            self._wm,
-            self._iws,
+            self._work,
         )
         if self._stats[STAT_CONVERGED] < 0.0:
             raise ValueError("q, qdot and desired must be finite; the step was not taken")
@@ -908,15 +899,15 @@ class ComputedTorqueController(LastStepMixin):
         return out
 
     def _full_args(self, z, qu_prev, yu_prev, desired, q, qdot):
-        f = np.ascontiguousarray
-        yc = f(np.asarray(desired, float).reshape(3, self.model.l))
+        n, nu = self.model.n, self.model.n - self.model.l
+        where = "ComputedTorqueController"
         return (
-            f(z, float),
-            f(qu_prev, float),
-            f(yu_prev, float),
-            yc,
-            f(q, float),
-            f(qdot, float),
+            as_array(where, "z", z, self.model.num_unknowns),
+            as_array(where, "qu_prev", qu_prev, nu),
+            as_array(where, "yu_prev", yu_prev, nu),
+            self._desired(desired),
+            as_array(where, "q", q, n),
+            as_array(where, "qdot", qdot, n),
             self._p,
             self._minv,
             self.Kp,

@@ -20,6 +20,7 @@ import numpy as np
 from numba import prange
 
 from . import _linalg
+from ._abi import as_array
 from ._jit import source_tag, specialize
 from ._linalg import mm, mmt, mv, solve_inplace, take, take2
 from ._validation import non_negative, positive, positive_int, short_repr
@@ -443,7 +444,7 @@ class Plant:
 
         Returns ``(u_applied, saturated)``.
         """
-        self._u[:] = u
+        self._u[:] = as_array("Plant.step", "u", np.atleast_1d(u), self.model.l)
         if not np.isfinite(self._u).all():
             raise ValueError(f"u must be finite; got {self._u.tolist()}")
         saturated = self._k.step(
@@ -469,10 +470,11 @@ class Plant:
         """q̈ (n,) [m/s²] and λ (m,) of eq. (25) at a given state and input (no saturation)."""
         qdd = np.empty(self.model.n)
         lam = np.empty(self.model.m)
+        n, where = self.model.n, "Plant.acceleration"
         self._k.accel(
-            np.ascontiguousarray(q, float),
-            np.ascontiguousarray(qdot, float),
-            np.ascontiguousarray(np.atleast_1d(u), float),
+            as_array(where, "q", q, n),
+            as_array(where, "qdot", qdot, n),
+            as_array(where, "u", np.atleast_1d(u), self.model.l),
             self._p,
             self._minv,
             self.alpha,

@@ -6,8 +6,7 @@ from typing import Any
 
 import numpy as np
 
-from .controller import NUM_STATS, controller_kernels, history_size
-from .controller import workspace_shapes as ctrl_ws_shapes
+from .control import NUM_STATS, ControllerBinding
 
 
 class ComputedTorquePolicy:
@@ -38,17 +37,13 @@ class ComputedTorquePolicy:
         self.slices = base.obs_slices
         model = opts.nominal
         self.model = model
-        self._k = controller_kernels(model.kernels, model.controlled, model.n, model.m)
-        n, m, l = model.n, model.m, model.l  # noqa: E741
-        self.n, self.l = n, l
-        self.nw, self.nu = n + m, n - l
-        self.nh = history_size(n, m)
-        self.state_size = self.nw + self.nh + 2 * self.nu  # [w, w_prev, q_u,prev, y_u,prev]
-        ws, wm = ctrl_ws_shapes(n, m, l)
-        self._ws, self._wm = np.zeros(ws), np.zeros(wm)
-        self._iws = np.zeros(n + m, dtype=np.int64)
-        self._qdes, self._ydes, self._stats = np.zeros(n), np.zeros(n), np.zeros(NUM_STATS)
-        self._p = np.ascontiguousarray(model.params)
+        #: The controller's kernels, memory and workspace sizes: the residual env's own (one place).
+        self.binding = ControllerBinding.for_system(model, opts.system)
+        self.n, self.l = model.n, model.l
+        self.state_size = self.binding.state_size  # [w, w_prev, q_prev, y_prev]
+        self._work = self.binding.workspace()
+        self._qdes, self._ydes, self._stats = np.zeros(model.n), np.zeros(model.n), np.zeros(NUM_STATS)
+        self._p = np.ascontiguousarray(model.params, dtype=np.float64)
         self._minv = np.ascontiguousarray(model.mass_inv)
         self.obs_dim = int(
             base.single_observation_space.shape[0]
@@ -88,18 +83,10 @@ class ComputedTorquePolicy:
             q = np.ascontiguousarray(obs[b, sl["q"]])
             v = np.ascontiguousarray(obs[b, sl["qdot"]])
             yc = np.ascontiguousarray(obs[b, sl["desired"]].reshape(3, self.l))
-            row = state[b]
-            w = row[: self.nw]
-            o = self.nw + self.nh
-            w_prev = row[self.nw : o]
-            qu_prev = row[o : o + self.nu]
-            yu_prev = row[o + self.nu :]
+            mem = self.binding.unpack(state[b])
             if starts[b]:  # memory from the measurement, made consistent with the nominal model
-                ok = self._k.reset(
-                    w,
-                    w_prev,
-                    qu_prev,
-                    yu_prev,
+                ok = self.binding.reset(
+                    mem,
                     q,
                     v,
                     yc,
@@ -108,17 +95,12 @@ class ComputedTorquePolicy:
                     opts.h,
                     opts.tol_residual,
                     opts.max_iterations,
-                    self._ws,
-                    self._wm,
-                    self._iws,
+                    self._work,
                 )
                 if ok < 0:
                     raise ValueError(f"observation {b} cannot start the controller: {obs[b]!r}")
-            self._k.step(
-                w,
-                w_prev,
-                qu_prev,
-                yu_prev,
+            self.binding.step(
+                mem,
                 yc,
                 q,
                 v,
@@ -134,11 +116,9 @@ class ComputedTorquePolicy:
                 self._qdes,
                 self._ydes,
                 self._stats,
-                self._ws,
-                self._wm,
-                self._iws,
+                self._work,
             )
-            actions[b] = w[self.nu : self.nu + self.l] / opts.force_scale
+            actions[b] = self.binding.inputs(mem.w) / opts.force_scale
         if single:
             return actions[0], state
         return actions, state

@@ -126,6 +126,7 @@ import numpy as np
 from numba import njit, prange
 
 from . import _linalg
+from ._abi import as_array
 from ._jit import source_tag, specialize
 from ._linalg import copy_into, lu_factor, lu_solve, norm1, svd_solve, take
 from ._validation import gain_matrix, positive, positive_int
@@ -1170,35 +1171,35 @@ class GeneralServoController(LastStepMixin):
         self.tol_residual = positive("controller.tol_residual", tol_residual)
         self.tol_step = positive("controller.tol_step", tol_step)
         self.max_iterations = positive_int("controller.max_iterations", max_iterations)
-        n, l, m = model.n, model.l, model.m
-        self._k = servo_controller_kernels(model.kernels, self.servo, n, m, l)
+        n = model.n
+        from .control import ControllerBinding  # (it builds on this module)
+
+        #: The kernels, memory and workspace sizes of this controller, and checked calls.
+        self._ctrl = ControllerBinding(model, self.servo, servo_level)
+        self._k = self._ctrl.kernels
         self._p = np.ascontiguousarray(model.params, dtype=np.float64)
         self._minv = np.ascontiguousarray(model.mass_inv)
-        self._nw = num_unknowns(n, m, l, self._level)
-        self._w = np.zeros(self._nw)
-        self._w_prev = np.zeros(history_size(n, m, l, self._level))
-        self._q_prev = np.zeros(n)
-        self._y_prev = np.zeros(n)
+        self._nw = self._ctrl.nw
+        self._mem = self._ctrl.memory()
+        self._w, self._w_prev, self._q_prev, self._y_prev = self._mem
         self._qdes = np.full(n, np.nan)
         self._ydes = np.full(n, np.nan)
         self._stats = np.zeros(NUM_STATS)
-        ws_shape, wm_shape = workspace_shapes(n, m, l)
-        self._ws = np.zeros(ws_shape)
-        self._wm = np.zeros(wm_shape)
-        self._iws = np.zeros(n + 3 * l + m, dtype=np.int64)
+        self._work = self._ctrl.workspace()
+        self._ws, self._wm, self._iws = self._work
         self._is_reset = False
 
     # ------------------------------------------------------------------ state
     def output(self, q: np.ndarray) -> np.ndarray:
         """The servo output h(q) (l,) of one configuration q (n,)."""
         out = np.empty(self.model.l)
-        self.servo.output(np.ascontiguousarray(q, dtype=np.float64), self._p, out)
+        self.servo.output(as_array("GeneralServoController.output", "q", q, self.model.n), self._p, out)
         return out
 
     def output_jacobian(self, q: np.ndarray) -> np.ndarray:
         """H_q(q) = ∂h/∂q (l, n)."""
         out = np.empty((self.model.l, self.model.n))
-        self.servo.output_jac(np.ascontiguousarray(q, dtype=np.float64), self._p, out)
+        self.servo.output_jac(as_array("GeneralServoController", "q", q, self.model.n), self._p, out)
         return out
 
     def reset(self, q: np.ndarray, qdot: np.ndarray, desired: np.ndarray | None = None) -> None:
@@ -1220,12 +1221,8 @@ class GeneralServoController(LastStepMixin):
             pd[1] = self.output_jacobian(q) @ v
         else:
             pd = self._desired(desired)
-        it = self._k.reset(
-            self._w,
-            self._w_prev,
-            self._q_prev,
-            self._y_prev,
-            self._level,
+        it = self._ctrl.reset(
+            self._mem,
             q,
             v,
             pd,
@@ -1234,9 +1231,7 @@ class GeneralServoController(LastStepMixin):
             self.h,
             self.tol_residual,
             self.max_iterations,
-            self._ws,
-            self._wm,
-            self._iws,
+            self._work,
         )
         if it < 0:
             self._is_reset = False
@@ -1282,12 +1277,8 @@ class GeneralServoController(LastStepMixin):
             raise RuntimeError("call reset(q, qdot) before the first step")
         q, v = self._measurement(q, qdot)
         pd = self._desired(desired)
-        self._k.step(
-            self._w,
-            self._w_prev,
-            self._q_prev,
-            self._y_prev,
-            self._level,
+        self._ctrl.step(
+            self._mem,
             pd,
             q,
             v,
@@ -1303,9 +1294,7 @@ class GeneralServoController(LastStepMixin):
             self._qdes,
             self._ydes,
             self._stats,
-            self._ws,
-            self._wm,
-            self._iws,
+            self._work,
         )
         if self._stats[STAT_CONVERGED] < 0.0:
             raise ValueError("q, qdot and desired must be finite; the step was not taken")
@@ -1347,17 +1336,17 @@ class GeneralServoController(LastStepMixin):
 
     # ------------------------------------------------------------------ the systems, for tests
     def _args(self, q_prev, y_prev, desired, q, qdot):
-        f = np.ascontiguousarray
-        q_prev = f(q_prev, dtype=np.float64)
-        g = f(self.output_jacobian(q_prev).T)
+        n, where = self.model.n, "GeneralServoController"
+        q_prev = as_array(where, "q_prev", q_prev, n)
+        g = np.ascontiguousarray(self.output_jacobian(q_prev).T)
         return (
             self._level,
             q_prev,
-            f(y_prev, dtype=np.float64),
+            as_array(where, "y_prev", y_prev, n),
             g,
             self._desired(desired),
-            f(q, dtype=np.float64),
-            f(qdot, dtype=np.float64),
+            as_array(where, "q", q, n),
+            as_array(where, "qdot", qdot, n),
             self._p,
             self._minv,
             self.Kp,
@@ -1372,21 +1361,21 @@ class GeneralServoController(LastStepMixin):
         """The Newton residual R(w) (nw,) for w = [y, u, λ(, μ1, μ2)], previous desired state
         (q_prev, y_prev), ``desired`` (3, l) and measurement (q, qdot)."""
         out = np.empty(self._nw)
-        w = np.ascontiguousarray(w, dtype=np.float64)
+        w = as_array("GeneralServoController", "w", w, self._nw)
         self._k.reduced_residual(w, *self._args(q_prev, y_prev, desired, q, qdot), out, *self._scratch())
         return out
 
     def reduced_jacobian(self, w, q_prev, y_prev, desired, q, qdot) -> np.ndarray:
         """∂R/∂w (nw, nw), the matrix Newton factorises."""
         out = np.empty((self._nw, self._nw))
-        w = np.ascontiguousarray(w, dtype=np.float64)
+        w = as_array("GeneralServoController", "w", w, self._nw)
         self._k.reduced_jacobian(w, *self._args(q_prev, y_prev, desired, q, qdot), out, *self._scratch())
         return out
 
     def full_residual(self, z, q_prev, y_prev, desired, q, qdot) -> np.ndarray:
         """The system as printed in the module docstring, F(z) for z = [q, y, u, λ(, μ1, μ2)]."""
         out = np.empty(self.num_unknowns)
-        z = np.ascontiguousarray(z, dtype=np.float64)
+        z = as_array("GeneralServoController", "z", z, self.num_unknowns)
         self._k.full_residual(z, *self._args(q_prev, y_prev, desired, q, qdot), out, *self._scratch())
         return out
 
@@ -1394,6 +1383,6 @@ class GeneralServoController(LastStepMixin):
         """∂F/∂z of :meth:`full_residual`, square of size :attr:`num_unknowns`."""
         nz = self.num_unknowns
         out = np.empty((nz, nz))
-        z = np.ascontiguousarray(z, dtype=np.float64)
+        z = as_array("GeneralServoController", "z", z, self.num_unknowns)
         self._k.full_jacobian(z, *self._args(q_prev, y_prev, desired, q, qdot), out, *self._scratch())
         return out

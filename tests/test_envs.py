@@ -119,6 +119,7 @@ def test_vector_env_actions_and_info_arrays():
     assert cinfo["_q"].all() and not cinfo["_q"].flags.writeable
 
 
+@pytest.mark.boundscheck
 def test_zero_residual_equals_reference_policy():
     kwargs = dict(
         force_limit=0.3554, sensor_noise={"position": 1e-3, "velocity": 1e-2}, plant_params={"m2": 1.3}

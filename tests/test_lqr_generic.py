@@ -34,6 +34,7 @@ def system_env(request):
     env.close()
 
 
+@pytest.mark.boundscheck
 def test_generic_lqr_tracks_the_default_task(system_env):
     sys_, env, pol = system_env
     opts = env.unwrapped.options

@@ -53,6 +53,7 @@ def _run(scenario: str, policy) -> dict:
     return rollout(env, actor, 100_000).metrics()
 
 
+@pytest.mark.boundscheck
 def test_mpc_tracks_the_unbounded_path_and_beats_the_controller_under_saturation():
     mpc = make_policy("mpc")
     paper = _run("paper", mpc)

@@ -61,6 +61,7 @@ def test_same_seed_same_episode(env_id):
     np.testing.assert_array_equal(_rollout(a, 3), _rollout(b, 3))
 
 
+@pytest.mark.boundscheck
 @pytest.mark.parametrize("name", SYSTEMS)
 @pytest.mark.parametrize("residual", [False, True])
 def test_vector_env_equals_single_envs(name, residual):

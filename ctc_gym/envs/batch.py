@@ -8,10 +8,8 @@ from typing import Any
 import numba
 import numpy as np
 
-from .. import servo
-from ..controller import NUM_STATS, STAT_CONVERGED, STAT_ITERATIONS, STAT_RESIDUAL, controller_kernels
-from ..controller import history_size as ctrl_history_size
-from ..controller import workspace_shapes as ctrl_ws_shapes
+from ..control import ControllerBinding
+from ..controller import NUM_STATS, STAT_CONVERGED, STAT_ITERATIONS, STAT_RESIDUAL
 from ..models.base import NatCoordModel
 from ..plant import plant_kernels
 from ..plant import workspace_shapes as plant_ws_shapes
@@ -90,23 +88,18 @@ class SimBatch:
         n, m, l = nom.n, nom.m, nom.l  # noqa: E741
         self.n, self.m, self.l = n, m, l
         self.d = len(nom.derived_names)
-        #: Whether the servo constraints are in their general form, and at which level.
-        self.general = opts.system.servo is not None
-        self.level = servo.LEVELS[opts.system.servo_level] if self.general else 0
         self._compile()
+        #: Whether the servo constraints are in their general form, and at which level.
+        self.general, self.level = self.ctrl.general, self.ctrl.level
         B = num
         # Scratch of the plant and controller kernels: one slot per chunk of the parallel step
         # (see step_all), not one per env, so that a batch's working set stays in cache.
         S = self.scratch_slots = min(B, self.CHUNKS_PER_THREAD * numba.config.NUMBA_NUM_THREADS)
         pws, pwm = plant_ws_shapes(n, m, l)
-        if self.general:  # the servo constraints in their general form (ctc_gym.servo)
-            cws, cwm = servo.workspace_shapes(n, m, l)
-            nw, nqp = servo.num_unknowns(n, m, l, self.level), n
-            hist, nciws = servo.history_size(n, m, l, self.level), n + 3 * l + m
-        else:
-            cws, cwm = ctrl_ws_shapes(n, m, l)
-            nw, nqp = n + m, n - l
-            hist, nciws = ctrl_history_size(n, m), n + m
+        # The controller's sizes, from the one place that knows its form (ctc_gym.control).
+        ctrl = self.ctrl
+        cws, cwm = ctrl.ws_shape, ctrl.wm_shape
+        nw, nqp, hist, nciws = ctrl.nw, ctrl.nmem, ctrl.nhist, ctrl.niws
         self.obs_dim = measured_size(opts)
         npar = pm.params.size
         dmax = max(opts.max_delay, 1)
@@ -249,7 +242,7 @@ class SimBatch:
     # ------------------------------------------------------------------ pickling
     def __getstate__(self) -> dict[str, Any]:
         state_ = dict(self.__dict__)
-        for key in ("pk", "ck", "ek"):  # compiled kernels: rebuilt (from numba's cache) on load
+        for key in ("pk", "ctrl", "ek"):  # compiled kernels: rebuilt (from numba's cache) on load
             state_.pop(key)
         for key in _VIEWS + ("_pws0", "_cws0", "_piws0", "_ciws0", "_pwm0", "_cwm0"):
             state_.pop(key)  # views: pickled apart they would no longer share the world's memory
@@ -267,21 +260,18 @@ class SimBatch:
         their first call, once per model kind, then from numba's cache)."""
         nom, pm = self.opts.nominal, self.opts.plant_model
         self.pk = plant_kernels(pm.kernels, pm.n, pm.m, pm.l)
+        self.ctrl = ControllerBinding.for_system(nom, self.opts.system)
         sv = self.opts.system.servo
-        if sv is not None:
-            self.ck = servo.servo_controller_kernels(nom.kernels, sv, nom.n, nom.m, nom.l)
-        else:
-            self.ck = controller_kernels(nom.kernels, nom.controlled, nom.n, nom.m)
         self.ek = K.env_kernels(
             nom.kernels,
             self.pk,
-            self.ck,
+            self.ctrl.kernels,
             nom.controlled,
             nom.n,
             nom.m,
             len(nom.derived_names),
             servo=sv,
-            level=self.level,
+            level=self.ctrl.level,
             l=nom.l,
         )
 
@@ -350,25 +340,10 @@ class SimBatch:
         yc = np.ascontiguousarray(np.stack([row[lay["pos"]], row[lay["vel"]], row[lay["acc"]]]))
         # The controller's memory starts from the measurement made consistent with its own model
         # (a plant with another rope length is measured off the model's constraint).
-        # The general controller (servo constraints) also takes its level after the memory.
-        level = (self.level,) if self.general else ()
-        ok = self.ck.reset(
-            self.w[b],
-            self.w_prev[b],
-            self.qu_prev[b],
-            self.yu_prev[b],
-            *level,
-            mq,
-            mv,
-            yc,
-            self.pn,
-            self.minvn,
-            opts.h,
-            opts.tol_residual,
-            opts.max_iterations,
-            self._cws0,
-            self._cwm0,
-            self._ciws0,
+        mem = (self.w[b], self.w_prev[b], self.qu_prev[b], self.yu_prev[b])
+        work = (self._cws0, self._cwm0, self._ciws0)
+        ok = self.ctrl.reset(
+            mem, mq, mv, yc, self.pn, self.minvn, opts.h, opts.tol_residual, opts.max_iterations, work
         )
         if ok < 0:
             raise RuntimeError("the controller cannot start from the initial measurement")
