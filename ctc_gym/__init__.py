@@ -12,9 +12,6 @@ from gymnasium.envs.registration import register, registry
 
 __version__ = "0.2.0"
 
-#: The action dtype of each version.
-_VERSIONS = {"v0": "float64", "v1": "float32"}
-
 
 def register_system(system):
     """Register ``system`` (a :class:`ctc_gym.models.System`) and its Gymnasium ids: the plain
@@ -38,7 +35,8 @@ def register_system(system):
                     id=env_id,
                     entry_point=f"ctc_gym.envs.env:{name}Env",
                     vector_entry_point=f"ctc_gym.envs.vector:{name}VectorEnv",
-                    kwargs={"action_dtype": _VERSIONS[version]},
+                    # the version fixes the action dtype (ctc_gym.envs.core.take_id_arguments)
+                    kwargs={"_version": version},
                 )
     return ids
 

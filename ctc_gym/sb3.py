@@ -99,6 +99,7 @@ class NativeVecEnv(VecEnv):
             return None
         spec = gym.spec(env_id)
         kw = dict(kwargs)
+        kw.pop("action_dtype", None)  # the spec's version fixes it
         steps = kw.pop("max_episode_steps", None)
         return dataclasses.replace(
             spec,

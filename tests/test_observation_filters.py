@@ -61,7 +61,7 @@ def test_filters_check_env_and_the_vector_env_equals_the_single_env():
 
 def test_filters_in_the_sb3_adapter_equal_dummy_vec_env():
     native = NativeVecEnv(2, residual=True, **KW)
-    dummy = DummyVecEnv([lambda: gym.make(ID, action_dtype="float32", **KW) for _ in range(2)])
+    dummy = DummyVecEnv([lambda: gym.make(ID, **KW) for _ in range(2)])
     native.seed(4)
     dummy.seed(4)
     assert np.array_equal(native.reset(), dummy.reset())

@@ -68,7 +68,7 @@ def test_relative_reward_equals_the_log_ratio_to_an_independent_controller_run()
     env = _relative(num, seed, penalty=w)
     env.reset()
     env_id = "ctc_gym:CartPoleNatCoordResidual-v1"
-    alone = [gym.make(env_id, action_dtype="float32", **KW) for _ in range(num)]
+    alone = [gym.make(env_id, **KW) for _ in range(num)]
     for i, e in enumerate(alone):
         e.reset(seed=seed + i)
     rng = np.random.default_rng(0)

@@ -189,6 +189,42 @@ def _observation_filters(value: Any, h: float) -> tuple[float, ...]:
     return taus
 
 
+#: The action dtype each registered version fixes.
+VERSION_DTYPES = {"v0": "float64", "v1": "float32"}
+
+
+def take_id_arguments(
+    cls_name: str, system: str | None, fixed_residual: bool, kwargs: dict[str, Any]
+) -> None:
+    """Apply, in place, what a registered class and its id fix, refusing what contradicts them.
+
+    A registered class (``CartPoleNatCoordEnv``, ...) fixes ``system`` and ``residual``; an id
+    (``...-v1``, through the private ``_version`` that its registration passes) also fixes
+    ``action_dtype``. Giving any of them to ``gymnasium.make``/``make_vec`` of the id is a
+    one-line ``ValueError`` naming the argument (``system`` equal to the class's is accepted).
+    """
+    version = kwargs.pop("_version", None)
+    if system is None:
+        return
+    if "residual" in kwargs:
+        other = "the plain id" if fixed_residual else "the Residual id"
+        raise ValueError(
+            f"residual is fixed by {cls_name} (residual={fixed_residual}); use {other} instead of "
+            f"residual={short_repr(kwargs['residual'])}"
+        )
+    if kwargs.setdefault("system", system) != system:
+        raise ValueError(f"system must be {system!r} for {cls_name}; got {short_repr(kwargs['system'])}")
+    if version is not None:
+        if version not in VERSION_DTYPES:
+            raise ValueError(f"unknown version {short_repr(version)}; known: {sorted(VERSION_DTYPES)}")
+        if "action_dtype" in kwargs:
+            raise ValueError(
+                f"action_dtype is fixed by the id's version ({version}: {VERSION_DTYPES[version]}); got "
+                f"action_dtype={short_repr(kwargs['action_dtype'])}"
+            )
+        kwargs["action_dtype"] = VERSION_DTYPES[version]
+
+
 def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> EnvOptions:
     """Validate the environment kwargs; raise ``ValueError`` naming the field on bad input."""
     unknown = set(kwargs) - set(_KNOWN_KWARGS)
@@ -202,12 +238,19 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
     model_kw = _mapping("model", kwargs.get("model"), cls.param_names)
     nominal = cls(**model_kw, prefix="model")
     plant_kw = dict(nominal.as_dict())
-    plant_kw.update(_mapping("plant_params", kwargs.get("plant_params"), cls.param_names))
+    given_params = _mapping("plant_params", kwargs.get("plant_params"), cls.param_names)
+    plant_kw.update(given_params)
     if kwargs.get("friction") and not sys_.friction:
         raise ValueError(f"friction: the {system} system has no friction to set")
     friction = _mapping("friction", kwargs.get("friction"), tuple(sys_.friction))
     for key, target in sys_.friction.items():
         if key in friction:
+            if target in given_params:  # one value per parameter: never one silently ignored
+                raise ValueError(
+                    f"give {target} in friction or in plant_params, not both "
+                    f"(friction.{key} = {short_repr(friction[key])}, "
+                    f"plant_params.{target} = {short_repr(given_params[target])})"
+                )
             plant_kw[target] = friction[key]
     try:
         plant_model = cls(**plant_kw, prefix="plant_params")
@@ -316,7 +359,9 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         force_lower=limits[1],
         force_upper=limits[2],
         force_scale=in_range("force_scale", kwargs.get("force_scale", cls.default_force_scale), *FORCE_RANGE),
-        residual_scale=in_range("residual_scale", kwargs.get("residual_scale", 1.0), *FORCE_RANGE),
+        residual_scale=in_range(
+            "residual_scale", kwargs.get("residual_scale", cls.default_residual_scale()), *FORCE_RANGE
+        ),
         trajectory=trajectory,
         randomize=randomize,
         delay=int(delay),

@@ -18,7 +18,7 @@ from gymnasium import spaces
 
 from ..models.base import System
 from .batch import SimBatch
-from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory
+from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory, take_id_arguments
 from .layout import (
     ObservationFilters,
     general_error_column,
@@ -46,14 +46,8 @@ class NatCoordEnv(gym.Env):
     _residual = False
 
     def __init__(self, render_mode: str | None = None, **kwargs: Any) -> None:
-        if self._system is not None:
-            if kwargs.setdefault("system", self._system) != self._system:
-                raise ValueError(
-                    f"system must be {self._system!r} for {type(self).__name__}; got {kwargs['system']!r}"
-                )
-            residual = self._residual
-        else:
-            residual = bool(kwargs.pop("residual", False))
+        take_id_arguments(type(self).__name__, self._system, self._residual, kwargs)
+        residual = self._residual if self._system is not None else bool(kwargs.pop("residual", False))
         self.options = parse_options(
             residual, self.metadata["render_modes"], render_mode=render_mode, **kwargs
         )

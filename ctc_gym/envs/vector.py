@@ -15,7 +15,7 @@ from numba import njit
 from .._validation import bounded_int
 from ..models.base import System
 from .batch import SimBatch
-from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory
+from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory, take_id_arguments
 from .layout import (
     ObservationFilters,
     general_error_column,
@@ -54,16 +54,23 @@ def _take_actions(a, out, clipped):
 
 
 @njit(cache=True)
-def _end_step(active, rew, term, kstep, limit, rewards, terminated, truncated, autoreset):
+def _end_step(active, rew, term, kstep, steps, time_limit, rewards, terminated, truncated, autoreset):
     """Rewards (the single env's sum of the terms), terminated/truncated flags of the sub-envs
-    stepped (``active``; the others were reset), and who resets at the next step."""
+    stepped (``active``; the others were reset), and who resets at the next step.
+
+    Truncation as the single env under Gymnasium's ``TimeLimit``: the env's own end of the path
+    (``steps``) truncates an episode that did not terminate, and ``time_limit`` (the
+    ``max_episode_steps``) truncates whatever ``terminated`` is, as ``TimeLimit`` does."""
     for b in range(active.shape[0]):
         a = active[b]
         rewards[b] = rew[b, 0] + rew[b, 1] + rew[b, 2] if a else 0.0
         terminated[b] = a and term[b] != 0
-        truncated[b] = a and term[b] == 0 and kstep[b] >= limit
+        truncated[b] = a and ((term[b] == 0 and kstep[b] >= steps) or kstep[b] >= time_limit)
         autoreset[b] = terminated[b] or truncated[b]
 
+
+#: ``residual`` not given (the class's own, or False for the generic class).
+_UNSET: Any = object()
 
 #: Largest accepted ``num_envs``.
 MAX_NUM_ENVS = 65_536
@@ -85,20 +92,24 @@ class NatCoordVectorEnv(VectorEnv):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 100, "autoreset_mode": AutoresetMode.NEXT_STEP}
     _system: str | None = None
+    _fixed_residual: bool | None = None
 
     def __init__(
         self,
         num_envs: int = 1,
-        residual: bool = False,
+        residual: Any = _UNSET,
         max_episode_steps: int | None = None,
         render_mode: str | None = None,
         **kwargs: Any,
     ) -> None:
         num_envs = bounded_int("num_envs", num_envs, 1, MAX_NUM_ENVS)
-        if self._system is not None and kwargs.setdefault("system", self._system) != self._system:
-            raise ValueError(
-                f"system must be {self._system!r} for {type(self).__name__}; got {kwargs['system']!r}"
-            )
+        if self._system is not None:  # a registered class: its id fixes system, residual, dtype
+            if residual is not _UNSET:
+                kwargs["residual"] = residual  # refused, naming it
+            take_id_arguments(type(self).__name__, self._system, bool(self._fixed_residual), kwargs)
+            residual = bool(self._fixed_residual)
+        elif residual is _UNSET:
+            residual = False
         self.options = parse_options(
             bool(residual), self.metadata["render_modes"], render_mode=render_mode, **kwargs
         )
@@ -109,7 +120,8 @@ class NatCoordVectorEnv(VectorEnv):
         steps = opts.steps if max_episode_steps is None else int(max_episode_steps)
         if steps < 1:
             raise ValueError(f"max_episode_steps must be >= 1; got {max_episode_steps!r}")
-        self._limit = min(steps, opts.steps)
+        #: Gymnasium's TimeLimit of the id (no limit without max_episode_steps): see _end_step.
+        self._time_limit = np.iinfo(np.int64).max if max_episode_steps is None else steps
         self._sim = SimBatch(opts, self.num_envs)
         self._filters = ObservationFilters(opts, self.num_envs) if opts.observation_filters else None
         l = opts.nominal.l  # noqa: E741
@@ -193,7 +205,16 @@ class NatCoordVectorEnv(VectorEnv):
         terminated = np.empty(B, dtype=bool)
         truncated = np.empty(B, dtype=bool)
         _end_step(
-            active, sim.rew, sim.term, sim.kstep, self._limit, rewards, terminated, truncated, self._autoreset
+            active,
+            sim.rew,
+            sim.term,
+            sim.kstep,
+            self.options.steps,
+            self._time_limit,
+            rewards,
+            terminated,
+            truncated,
+            self._autoreset,
         )
         infos = self._infos(terminated)
         if self._filters is not None:  # the sub-envs stepped update, those reset now start
@@ -300,14 +321,10 @@ def vector_class(system: System, residual: bool) -> type[NatCoordVectorEnv]:
     name = f"{system.env_name(residual)}VectorEnv"
     cls = globals().get(name)
     if cls is None or cls._system != system.name:
-
-        def __init__(self, num_envs: int = 1, residual: bool = residual, **kwargs: Any) -> None:  # noqa: N807
-            NatCoordVectorEnv.__init__(self, num_envs=num_envs, residual=residual, **kwargs)
-
         body = {
             "__doc__": LazyManual(system, residual, kind="vector"),
-            "__init__": __init__,
             "_system": system.name,
+            "_fixed_residual": residual,
             "__module__": __name__,
         }
         cls = type(name, (NatCoordVectorEnv,), body)

@@ -150,6 +150,15 @@ class NatCoordModel:
     #: Default controller gains (K_P, K_D diagonals) and N per unit action of the environments.
     default_gains: ClassVar[tuple[tuple[float, ...], tuple[float, ...]]]
     default_force_scale: ClassVar[float] = 10.0
+    #: The residual envs' input per unit action, as a fraction of ``default_force_scale`` (the
+    #: input one unit of plain action is): a unit residual is a tenth of that range by default.
+    default_residual_fraction: ClassVar[float] = 0.1
+
+    @classmethod
+    def default_residual_scale(cls) -> float:
+        """The residual envs' default ``residual_scale``: ``default_residual_fraction`` ×
+        ``default_force_scale`` (in the inputs' unit, per unit action)."""
+        return float(cls.default_residual_fraction * cls.default_force_scale)
 
     #: Names and units of quantities derived from q for tables and figures (e.g. a rope angle).
     derived_names: ClassVar[tuple[str, ...]] = ()

@@ -210,6 +210,10 @@ class PlanarQuadrotorModel(NatCoordModel):
     # the one-period closed-loop map > 1); 0.1x loses the lateral move at h >= 0.01 s.
     default_gains: ClassVar[tuple] = ((3.6, 3.6, 0.9, 0.9), (0.72, 0.72, 0.18, 0.18))
     default_force_scale: ClassVar[float] = THRUST_RANGE[1]  # one unit of action = T_max
+    # Residual env: 3 % of T_max (8.9 mN) per unit action. Clipped Gaussian residuals at 10 %
+    # (29.7 mN) end every episode within 28-113 steps (the light airframe turns over), at
+    # 3.4 % none do (measured, 5 seeds): an untrained agent starts near the controller.
+    default_residual_fraction: ClassVar[float] = 0.03
 
     def __init__(
         self,
