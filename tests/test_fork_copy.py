@@ -78,11 +78,8 @@ KW = {
 
 def _kernels(sim) -> dict[str, object]:
     """Every compiled kernel a SimBatch calls, by name."""
-    return {
-        f"{group}.{name}": getattr(getattr(sim, group), name)
-        for group in ("pk", "ck", "ek")
-        for name in getattr(sim, group)._fields
-    }
+    groups = {"pk": sim.pk, "ck": sim.ctrl.kernels, "ek": sim.ek}
+    return {f"{group}.{name}": getattr(k, name) for group, k in groups.items() for name in k._fields}
 
 
 def _signatures(sim) -> dict[str, int]:
