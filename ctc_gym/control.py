@@ -105,6 +105,8 @@ class ControllerBinding:
             self.niws = n + m
             self.u_offset = n - l
         self.nhist = 2 * self.nw + 1
+        #: Identifies the compiled controller (form, model, sources) for the kernels that call it.
+        self.tag: str = self.kernels.step.py_func.__qualname__
         self.ws_shape: tuple[int] = ws
         self.wm_shape: tuple[int, int, int] = wm
         self.npar = int(np.asarray(model.params).size)
@@ -161,20 +163,16 @@ class ControllerBinding:
 
     def _reset_specs(self) -> list:
         n, l = self.n, self.l  # noqa: E741
-        level = [None] if self.general else []
-        meas = [inp("q", n), inp("qdot", n)]
-        yc = [inp("desired", 3, l)]
+        meas = [inp("q", n), inp("qdot", n), inp("desired", 3, l)]
         tail = [inp("params", self.npar), inp("mass_inv", n, n), None, None, None]
-        # closed: (..., qm, vm, yc, ...); general: (..., level, qm, vm, pd, ...)
-        return self._memory_specs() + level + meas + yc + tail + self._work_specs()
+        return self._memory_specs() + [None] + meas + tail + self._work_specs()
 
     def _step_specs(self) -> list:
         n, l = self.n, self.l  # noqa: E741
-        level = [None] if self.general else []
         mid = [inp("desired", 3, l), inp("q", n), inp("qdot", n), inp("params", self.npar)]
         mid += [inp("mass_inv", n, n), inp("Kp", n, n), inp("Kd", n, n), None, None, None, None, None]
         outs = [out("q_des", n), out("qdot_des", n), out("stats", NUM_STATS)]
-        return self._memory_specs() + level + mid + outs + self._work_specs()
+        return self._memory_specs() + [None] + mid + outs + self._work_specs()
 
     def reset(
         self,
@@ -192,9 +190,8 @@ class ControllerBinding:
         """Start ``mem`` from a measurement q, q̇ (n,) and the desired outputs (3, l) at t_0, made
         consistent with the model's constraints (see :func:`ctc_gym.controller.reset`). Returns
         the projection iterations, or −1 if nothing usable could be built."""
-        level = (self.level,) if self.general else ()
         return int(
-            self._reset(*mem, *level, q, qdot, desired, params, mass_inv, h, tol, max_iterations, *work)
+            self._reset(*mem, self.level, q, qdot, desired, params, mass_inv, h, tol, max_iterations, *work)
         )
 
     def step(
@@ -220,10 +217,9 @@ class ControllerBinding:
         """One control step in place: ``mem`` advances, the desired state goes to ``q_des``,
         ``qdot_des`` (n,) and the Newton statistics to ``stats`` (``STAT_*`` of
         :mod:`ctc_gym.controller`; ``stats[STAT_CONVERGED] = −1`` if the inputs were not finite)."""
-        level = (self.level,) if self.general else ()
         self._step(
             *mem,
-            *level,
+            self.level,
             desired,
             q,
             qdot,

@@ -17,6 +17,9 @@ Implementation notes
   (q_u = q_u,prev + h y_u), which leaves n + m unknowns w = [y_u, u, λ]. Newton on the reduced
   system takes exactly the same iterates as on the full one. :func:`full_residual` and
   :func:`full_jacobian` give eqs. (20)-(21) as printed, for tests and diagnostics.
+* The iteration is the one solver of :mod:`ctc_gym.newton` (shared with the general servo form
+  of :mod:`ctc_gym.servo`); this module provides its rows (:func:`reduced_residual`,
+  :func:`reduced_jacobian`, :func:`prepare`, :func:`finish`).
 * Each iteration factorises the reduced Jacobian by LU with partial pivoting; only if that fails
   (a zero pivot) is an SVD least-squares solve used, and the step is flagged ``svd_used``
   (docs/paper_notes.md note 5: truncating small singular values is unsafe here).
@@ -36,39 +39,34 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
-from numba import prange
 
-from . import _linalg
+from . import _linalg, newton
 from ._abi import as_array
 from ._jit import source_tag, specialize
 from ._linalg import (
-    cond1_from_lu,
-    copy_into,
     lu_factor,
     lu_solve,
     mm,
     mmt,
     mtv,
     mv,
-    norm1,
-    svd_solve,
     take,
     take2,
 )
 from ._validation import gain_matrix, positive, positive_int
 from .models.base import ModelKernels, NatCoordModel
 
-# Layout of the per-step statistics vector written by the kernels.
-STAT_ITERATIONS, STAT_RESIDUAL, STAT_COND, STAT_CONVERGED, STAT_SVD = range(5)
-NUM_STATS = 5
+# Layout of the per-step statistics vector: the solver's (ctc_gym.newton), re-exported here.
+from .newton import NUM_STATS, STAT_COND, STAT_CONVERGED, STAT_ITERATIONS, STAT_RESIDUAL, STAT_SVD  # noqa: E402, I001
 
 
 class ControllerKernels(NamedTuple):
     desired_acceleration: Callable
+    reduced_residual: Callable
+    reduced_jacobian: Callable
     full_residual: Callable
     full_jacobian: Callable
     step: Callable
-    step_batch: Callable
     reset: Callable
 
 
@@ -88,8 +86,8 @@ _KERNEL_NAMES = (
     "_full_parts",
     "full_residual",
     "full_jacobian",
-    "step",
-    "step_batch",
+    "prepare",
+    "finish",
     "_projector",
     "_max_abs",
     "reset",
@@ -104,12 +102,17 @@ _INLINED = (
     "_reduced_views",
     "reduced_residual",
     "reduced_jacobian",
+    "prepare",
+    "finish",
 )
+#: Matrix slots of the solver's J and the SVD's V in ``wm`` (after the rows' own 0-8).
+J_SLOT, V_SLOT = 9, 10
 
 
 def controller_kernels(k: ModelKernels, controlled: tuple[int, ...], n: int, m: int) -> ControllerKernels:
     """The controller kernels compiled for model functions ``k`` with n coordinates and m
-    constraints (once per model kind). The sizes are compile-time constants of the kernels."""
+    constraints (once per model kind). The sizes are compile-time constants of the kernels; the
+    step is the one solver of :mod:`ctc_gym.newton` with this module as its row provider."""
     key = (id(k), tuple(controlled), n, m)
     if key not in _CACHE:
         cidx = np.array(controlled, dtype=np.int64)
@@ -135,7 +138,21 @@ def controller_kernels(k: ModelKernels, controlled: tuple[int, ...], n: int, m: 
             *[bindings[x] for x in list(bindings)[:6]],
             repr((tuple(controlled), n, m)),
         )
-        fns = specialize(module, _KERNEL_NAMES, bindings, tag, parallel=("step_batch",), inline=_INLINED)
+        fns = specialize(module, _KERNEL_NAMES, bindings, tag, inline=_INLINED)
+        form = {
+            "prepare_f": fns["prepare"],
+            "residual_f": fns["reduced_residual"],
+            "jacobian_f": fns["reduced_jacobian"],
+            "finish_f": fns["finish"],
+            "NW0": n + m,
+            "NW1": 0,
+            "N": n,
+            "NL": len(cidx),
+            "EQUILIBRATE": False,
+            "J_SLOT": J_SLOT,
+            "V_SLOT": V_SLOT,
+        }
+        fns["step"] = newton.compile_solver(form, "closed" + tag)
         _CACHE[key] = ControllerKernels(**{f: fns[f] for f in ControllerKernels._fields})
     return _CACHE[key]
 
@@ -147,9 +164,10 @@ def history_size(n: int, m: int) -> int:
 
 
 def workspace_shapes(n: int, m: int, l: int) -> tuple[tuple[int], tuple[int, int, int]]:  # noqa: E741
-    """Shapes of the vector and matrix workspaces :func:`step` needs for a model (n, m, l)."""
+    """Shapes of the vector and matrix workspaces the step needs for a model (n, m, l): the
+    solver's vectors, then the rows' scratch; the rows' matrix slots, then J and V."""
     nw = n + m
-    return (6 * nw + 7 * n + m,), (11, nw, nw)
+    return (newton.solver_vectors(nw) + 7 * n + m,), (V_SLOT + 1, nw, nw)
 
 
 def assemble(qc, qu, out):
@@ -215,9 +233,10 @@ def _reduced_views(w, qm, yc, ws, wm):
     return qu, qd, yd, acc, f, tn, ph, jac, hm
 
 
-def reduced_residual(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, ws, wm):
-    """Residual R of eqs. (20) with q_u = q_u,prev + h y_u eliminated, for w = [y_u, u, λ].
-    Leaves qᵈ, yᵈ, Φ_q(qᵈ) and H(qᵈ) in the scratch for :func:`reduced_jacobian`."""
+def reduced_residual(w, level, qu_prev, yu_prev, g, yc, qm, vm, p, minv, kp, kd, h, R, ws, wm):
+    """Residual R of eqs. (20) with q_u = q_u,prev + h y_u eliminated, for w = [y_u, u, λ]
+    (the row provider of :mod:`ctc_gym.newton`; ``level`` and ``g`` are the general form's and
+    unused here). Leaves qᵈ, yᵈ, Φ_q(qᵈ) and H(qᵈ) in the scratch for :func:`reduced_jacobian`."""
     nl = NC
     mm_ = M
     yu = w[:NU]
@@ -238,7 +257,7 @@ def reduced_residual(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, ws,
         R[NU + nl + i] = ph[i]
 
 
-def reduced_jacobian(w, qm, yc, p, minv, kp, kd, h, J, ws, wm):
+def reduced_jacobian(w, level, qu_prev, yu_prev, g, yc, qm, vm, p, minv, kp, kd, h, J, ws, wm):
     """Jacobian J of the reduced system (eq. (21) with the first block row eliminated) at the
     w of the last :func:`reduced_residual` call."""
     n = N
@@ -368,128 +387,15 @@ def full_jacobian(z, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, ws, wm, J
             J[r4 + i, j] = jac[i, UIDX[j]]
 
 
-def step(
-    w,
-    w_prev,
-    qu_prev,
-    yu_prev,
-    yc,
-    qm,
-    vm,
-    p,
-    minv,
-    kp,
-    kd,
-    h,
-    tol_res,
-    tol_step,
-    max_iter,
-    want_cond,
-    qdes,
-    ydes,
-    stats,
-    ws,
-    wm,
-    iws,
-):
-    """One control step, in place: Newton on the reduced system, warm-started from the quadratic
-    extrapolation 3 w − 3 w₁ + w₂ of the last three solutions, or from the last solution w if
-    that was the better guess at the last step (``w_prev`` (2(n + m) + 1,) = [w₁, w₂, flag]:
-    the two solutions before w and the choice (:func:`history_size`); after :func:`reset`
-    w₁ = w₂ = w).
+def prepare(qu_prev, p, wm):
+    """Nothing to prepare in the closed form: an empty (n, 0) view (the general form's G)."""
+    return wm[0, :N, :0]
 
-    Updates w = [y_u, u, λ], w_prev and the stored previous desired state (qu_prev, yu_prev),
-    writes the full desired state (qdes, ydes) and the statistics vector (the condition number
-    only if ``want_cond``: it costs n + m triangular solves per iteration). ``ws``, ``wm``: float scratch
-    of the shapes :func:`workspace_shapes` gives; ``iws``: int scratch (n + m,).
-    """
-    nw = NU + NC + M
+
+def finish(w, level, qu_prev, yu_prev, g, yc, h, qdes, ydes):
+    """The memory ← the desired state at the solution w: q_u = q_u,prev + h y_u, y_u; and the full
+    desired state (qdes, ydes) with the controlled part from ``yc``."""
     nl = NC
-    finite = True
-    for i in range(N):
-        finite = finite and np.isfinite(qm[i]) and np.isfinite(vm[i])
-    for r in range(3):
-        for i in range(nl):
-            finite = finite and np.isfinite(yc[r, i])
-    if not finite:  # refuse the measurement: nothing changes, the caller is told
-        stats[STAT_CONVERGED] = -1.0
-        return
-    R, o = take(ws, 0, nw)
-    J = wm[9, :nw, :nw]
-    w0, o = take(ws, o, nw)
-    best, o = take(ws, o, nw)
-    dw, o = take(ws, o, nw)
-    e, o = take(ws, o, nw)
-    pred, o = take(ws, o, nw)
-    scratch = ws[o:]
-    copy_into(w, w0, nw)  # the last solution: the fallback if no iterate is finite
-    for i in range(nw):  # quadratic extrapolation of the last three solutions
-        pred[i] = 3.0 * (w[i] - w_prev[i]) + w_prev[nw + i]
-    if w_prev[2 * nw] > 0.5:  # it beat the last solution as a guess at the last step
-        copy_into(pred, w, nw)
-    copy_into(w, best, nw)
-    best_res = np.inf
-    reduced_residual(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, scratch, wm)
-    it = 0
-    step_size = np.inf
-    converged = False
-    svd_used = False
-    cond = np.nan
-    res = np.inf
-    while True:
-        res = 0.0
-        for i in range(nw):
-            r = abs(R[i])
-            if not r <= res:  # NaN-safe max
-                res = r
-        if res < best_res:  # False for NaN
-            best_res = res
-            copy_into(w, best, nw)
-        if it > 0 and res <= tol_res and step_size <= tol_step:
-            converged = True
-            break
-        if it >= max_iter or not np.isfinite(res):
-            break
-        reduced_jacobian(w, qm, yc, p, minv, kp, kd, h, J, scratch, wm)
-        jn = norm1(J) if want_cond else 0.0
-        for i in range(nw):
-            dw[i] = -R[i]
-        if lu_factor(J, iws, nw):  # nw is a compile-time constant: the loops unroll
-            lu_solve(J, iws, dw, nw)
-            if want_cond:
-                cond = cond1_from_lu(jn, J, iws, e)
-        else:
-            reduced_jacobian(w, qm, yc, p, minv, kp, kd, h, J, scratch, wm)  # LU overwrote J
-            for i in range(nw):
-                e[i] = -R[i]
-            svd_solve(J, e, wm[10, :nw, :nw], dw)
-            svd_used = True
-            cond = np.inf
-        step_size = 0.0
-        for i in range(nw):
-            w[i] += dw[i]
-            s = abs(dw[i]) / (1.0 + abs(w[i]))
-            if not s <= step_size:  # NaN-safe max
-                step_size = s
-        it += 1
-        reduced_residual(w, qu_prev, yu_prev, yc, qm, vm, p, minv, kp, kd, h, R, scratch, wm)
-    if not converged:
-        if np.isfinite(best_res):
-            copy_into(best, w, nw)
-            res = best_res
-        else:
-            copy_into(w0, w, nw)
-            res = np.inf
-    # Which guess was closer to this solution decides the next step's: the extrapolation wins on
-    # smooth motion, the last solution when the measurement is noisy. Then shift the history.
-    d_pred = 0.0
-    d_last = 0.0
-    for i in range(nw):
-        d_pred += abs(pred[i] - w[i])
-        d_last += abs(w0[i] - w[i])
-        w_prev[nw + i] = w_prev[i]
-        w_prev[i] = w0[i]
-    w_prev[2 * nw] = 1.0 if d_pred < d_last else 0.0
     for i in range(NU):
         qu_prev[i] = qu_prev[i] + h * w[i]
         yu_prev[i] = w[i]
@@ -499,63 +405,6 @@ def step(
     for i in range(NU):
         qdes[UIDX[i]] = qu_prev[i]
         ydes[UIDX[i]] = yu_prev[i]
-    stats[STAT_ITERATIONS] = it
-    stats[STAT_RESIDUAL] = res
-    stats[STAT_COND] = cond
-    stats[STAT_CONVERGED] = 1.0 if converged else 0.0
-    stats[STAT_SVD] = 1.0 if svd_used else 0.0
-
-
-def step_batch(
-    ws_,
-    w_prevs,
-    qu_prevs,
-    yu_prevs,
-    ycs,
-    qms,
-    vms,
-    ps,
-    minvs,
-    kp,
-    kd,
-    h,
-    tol_res,
-    tol_step,
-    max_iter,
-    want_cond,
-    qdess,
-    ydess,
-    statss,
-    wss,
-    wms,
-    iwss,
-):
-    """:func:`step` over a batch (leading axis B on every per-environment array)."""
-    for b in prange(ws_.shape[0]):
-        step(
-            ws_[b],
-            w_prevs[b],
-            qu_prevs[b],
-            yu_prevs[b],
-            ycs[b],
-            qms[b],
-            vms[b],
-            ps[b],
-            minvs[b],
-            kp,
-            kd,
-            h,
-            tol_res,
-            tol_step,
-            max_iter,
-            want_cond,
-            qdess[b],
-            ydess[b],
-            statss[b],
-            wss[b],
-            wms[b],
-            iwss[b],
-        )
 
 
 def _projector(qd, p, minv, jac, a, wg, piv):
@@ -587,7 +436,7 @@ def _max_abs(x, size):
     return r
 
 
-def reset(w, w_prev, qu_prev, yu_prev, qm, vm, yc, p, minv, h, tol, max_iter, ws, wm, iws):
+def reset(w, w_prev, qu_prev, yu_prev, level, qm, vm, yc, p, minv, h, tol, max_iter, ws, wm, iws):
     """Initialise the controller's memory from a measurement q, q̇ (``qm``, ``vm``) and the desired
     controlled coordinates at t_0 (``yc`` (3, l): q_cᵈ, y_cᵈ, ẏ_cᵈ), consistently with the
     controller's *own* model.
@@ -709,73 +558,83 @@ class ComputedTorqueController(LastStepMixin):
 
     Args:
         model: the controller's *nominal* model (it may differ from the simulated plant).
-        Kp: position gain [N/m]: n diagonal entries or an n x n matrix (paper: diag(8, 0.8, 0.8)).
-        Kd: velocity gain [N·s/m]: likewise (paper: diag(20, 4, 4)).
+        Kp: position gain [N/m]: n diagonal entries or an n x n matrix; None takes
+            ``model.default_gains[0]`` (the paper's diag(8, 0.8, 0.8) for the cart-pole).
+        Kd: velocity gain [N·s/m]: likewise (``model.default_gains[1]``; paper: diag(20, 4, 4)).
         h: control period [s], > 0 (paper: 0.01).
         tol_residual: Newton residual tolerance max|F|, > 0.
         tol_step: Newton relative step tolerance, > 0.
         max_iterations: Newton iterations per step before giving up (flagged), >= 1.
+        servo, servo_level: the servo outputs in their general form and its level (see
+            :class:`ctc_gym.servo.GeneralServoController`, which sets them); None: the closed
+            form, the outputs are ``model.controlled``.
 
     Use: :meth:`reset` with the first measurement, then at each control instant
-    :meth:`step` with the measured state and the desired controlled coordinates; it returns the
-    input u (l,) [N] to hold over the next period.
+    :meth:`step` with the measured state and the desired outputs; it returns the input u (l,)
+    [N] to hold over the next period. Both servo forms run the one solver of
+    :mod:`ctc_gym.newton` through :class:`ctc_gym.control.ControllerBinding`.
     """
 
     def __init__(
         self,
         model: NatCoordModel,
-        Kp: np.ndarray | list = (8.0, 0.8, 0.8),  # [N/m]
-        Kd: np.ndarray | list = (20.0, 4.0, 4.0),  # [N s/m]
+        Kp: np.ndarray | list | tuple | None = None,  # [N/m]
+        Kd: np.ndarray | list | tuple | None = None,  # [N s/m]
         h: float = 0.01,  # [s]
         tol_residual: float = 1e-9,
         tol_step: float = 1e-9,
         max_iterations: int = 20,
+        *,
+        servo: object = None,
+        servo_level: str = "position",
     ) -> None:
+        from .control import ControllerBinding  # (it builds on this module)
+
         self.model = model
+        Kp = model.default_gains[0] if Kp is None else Kp
+        Kd = model.default_gains[1] if Kd is None else Kd
         self.Kp = gain_matrix("controller.Kp", Kp, model.n, model.coordinate_names)
         self.Kd = gain_matrix("controller.Kd", Kd, model.n, model.coordinate_names)
         self.h = positive("controller.h", h)
         self.tol_residual = positive("controller.tol_residual", tol_residual)
         self.tol_step = positive("controller.tol_step", tol_step)
         self.max_iterations = positive_int("controller.max_iterations", max_iterations)
-        from .control import ControllerBinding  # (it builds on this module)
-
-        #: The kernels, memory and workspace sizes of this model's controller, and checked calls.
-        self._ctrl = ControllerBinding(model)
+        #: The kernels, memory and workspace sizes of this controller, and checked calls.
+        self._ctrl = ControllerBinding(model, servo, servo_level)
         self._k = self._ctrl.kernels
+        self._nw = self._ctrl.nw
         self._p = np.ascontiguousarray(model.params, dtype=np.float64)
         self._minv = np.ascontiguousarray(model.mass_inv)
-        n, l = model.n, model.l  # noqa: E741
         self._mem = self._ctrl.memory()
-        self._w, self._w_prev, self._qu_prev, self._yu_prev = self._mem
-        self._qdes = np.full(n, np.nan)
-        self._ydes = np.full(n, np.nan)
+        self._w, self._w_prev, self._q_prev, self._y_prev = self._mem
+        self._qdes = np.full(model.n, np.nan)
+        self._ydes = np.full(model.n, np.nan)
         self._stats = np.zeros(NUM_STATS)
-        self._yc = np.zeros((3, l))
         self._work = self._ctrl.workspace()
         self._ws, self._wm, self._iws = self._work
         self._is_reset = False
-        self._u_slice = slice(n - l, n)
 
     # ------------------------------------------------------------------ state
+    def _measured_outputs(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """(3, l): the outputs and their rates at a measurement (the default ``desired``)."""
+        yc = np.zeros((3, self.model.l))
+        yc[0], yc[1] = q[list(self.model.controlled)], v[list(self.model.controlled)]
+        return yc
+
     def reset(self, q: np.ndarray, qdot: np.ndarray, desired: np.ndarray | None = None) -> None:
         """Start a new run from the measured state q, q̇ (each (n,)).
 
         The controller's memory (its desired state) starts at the measurement made consistent
-        with the controller's own model: the controlled coordinates at ``desired`` (a (3, l)
-        array as in :meth:`step`; None takes the measured ones), the rest projected onto the
-        model's constraints φ(qᵈ) = 0, Φ_q qᵈ' = 0. So a plant that differs from the model (a
-        longer rope, say) cannot make the first step jump. The previous desired state is taken
-        one period back, and the Newton guess for u and λ is zero.
+        with the controller's own model: the outputs at ``desired`` (a (3, l) array as in
+        :meth:`step`; None takes the measured ones), the rest projected onto the model's
+        constraints φ(qᵈ) = 0, Φ_q qᵈ' = 0. So a plant that differs from the model (a longer
+        rope, say) cannot make the first step jump. The previous desired state is taken one
+        period back, and the Newton guess for u is zero.
 
         Raises ``ValueError`` if the inputs are not finite or the constraints cannot be met.
         """
         q, v = self._measurement(q, qdot)
-        if desired is None:
-            yc = np.zeros((3, self.model.l))
-            yc[0], yc[1] = q[list(self.model.controlled)], v[list(self.model.controlled)]
-        else:
-            yc = self._desired(desired)
+        yc = self._measured_outputs(q, v) if desired is None else self._desired(desired)
         it = self._ctrl.reset(
             self._mem,
             q,
@@ -791,8 +650,8 @@ class ComputedTorqueController(LastStepMixin):
         if it < 0:
             self._is_reset = False
             raise ValueError(
-                "reset: q, qdot and desired must be finite, and the controlled coordinates must "
-                "admit a state on the model's constraints"
+                "reset: q, qdot and desired must be finite, and the outputs must admit a state on "
+                "the model's constraints"
             )
         self._qdes[:] = np.nan
         self._ydes[:] = np.nan
@@ -800,11 +659,12 @@ class ComputedTorqueController(LastStepMixin):
         self._is_reset = True
 
     def _desired(self, desired: np.ndarray) -> np.ndarray:
+        l = self.model.l  # noqa: E741
         yc = np.ascontiguousarray(desired, dtype=np.float64)
-        if yc.shape != self._yc.shape:
-            if yc.shape == (3,) and self.model.l == 1:
+        if yc.shape != (3, l):
+            if yc.shape == (3,) and l == 1:
                 return yc.reshape(3, 1)
-            raise ValueError(f"desired must have shape {self._yc.shape}; got {yc.shape}")
+            raise ValueError(f"desired must have shape {(3, l)}; got {yc.shape}")
         return yc
 
     def step(self, q: np.ndarray, qdot: np.ndarray, desired: np.ndarray) -> np.ndarray:
@@ -812,8 +672,8 @@ class ComputedTorqueController(LastStepMixin):
 
         Args:
             q, qdot: measured state at t_k, each (n,) [m], [m/s].
-            desired: (3, l) array of the controlled coordinates' desired position, velocity and
-                acceleration at t_k (for the cart-pole: x2ᵈ, ẋ2ᵈ, ẍ2ᵈ); (3,) is accepted for l = 1.
+            desired: (3, l) array of the outputs' desired value, velocity and acceleration at
+                t_k (for the cart-pole: x2ᵈ, ẋ2ᵈ, ẍ2ᵈ); (3,) is accepted for l = 1.
 
         Returns:
             u (l,) [N]: the input to hold over [t_k, t_k + h].
@@ -843,7 +703,7 @@ class ComputedTorqueController(LastStepMixin):
         )
         if self._stats[STAT_CONVERGED] < 0.0:
             raise ValueError("q, qdot and desired must be finite; the step was not taken")
-        return self._w[self._u_slice].copy()
+        return self.u
 
     def _measurement(self, q: np.ndarray, qdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         n = self.model.n
@@ -857,17 +717,24 @@ class ComputedTorqueController(LastStepMixin):
     @property
     def u(self) -> np.ndarray:
         """Input of the last step (l,) [N]."""
-        return self._w[self._u_slice].copy()
+        return self._ctrl.inputs(self._w).copy()
+
+    @property
+    def memory(self) -> tuple[np.ndarray, np.ndarray]:
+        """The stored previous desired state (q_prev, y_prev) (copies): its uncontrolled part
+        (n − l,) each in the closed form, all of it (n,) each in the general form."""
+        return self._q_prev.copy(), self._y_prev.copy()
 
     @property
     def lam(self) -> np.ndarray:
         """Desired Lagrange multipliers λ (m,) of the last step [N/m for the cart-pole]."""
-        return self._w[self.model.n :].copy()
+        o = self._ctrl.u_offset + self.model.l
+        return self._w[o : o + self.model.m].copy()
 
     # ------------------------------------------------------------------ eqs. (20)-(21) as printed
     def unknowns(self) -> np.ndarray:
         """The last solution as the paper's z = [q_uᵈ, y_uᵈ, u, λ] (2n − l + m,)."""
-        return np.concatenate([self._qu_prev, self._w])
+        return np.concatenate([self._q_prev, self._w])
 
     def full_residual(
         self,

@@ -17,7 +17,6 @@ from collections.abc import Callable
 from typing import Any, NamedTuple
 
 import numpy as np
-from numba import prange
 
 from . import _linalg
 from ._abi import as_array
@@ -30,7 +29,6 @@ from .models.base import ModelKernels, NatCoordModel
 class PlantKernels(NamedTuple):
     accel: Callable
     step: Callable
-    step_batch: Callable
     project: Callable
     residuals: Callable
 
@@ -38,7 +36,7 @@ class PlantKernels(NamedTuple):
 # Model functions, bound per model by :func:`plant_kernels` (see ``ctc_gym._jit``).
 phi_f = phi_q_f = gamma_f = gen_force_f = input_matrix_f = None
 
-_KERNEL_NAMES = ("accel_into", "accel", "step", "step_batch", "project", "residuals")
+_KERNEL_NAMES = ("accel_into", "accel", "step", "project", "residuals")
 
 _CACHE: dict[tuple, PlantKernels] = {}
 N = M = L = 0  # sizes, bound per model by plant_kernels()
@@ -64,7 +62,6 @@ def plant_kernels(k: ModelKernels, n: int, m: int, l: int) -> PlantKernels:  # n
             _KERNEL_NAMES,
             bindings,
             tag,
-            parallel=("step_batch",),
             inline=("accel_into",),
         )
         _CACHE[key] = PlantKernels(**{f: fns[f] for f in PlantKernels._fields})
@@ -203,29 +200,6 @@ def step(q, v, u, ulo, uhi, applied, p, minv, alpha, beta, dt, nsub, ws, wm, iws
             q[i] += hs / 6.0 * (v[i] + 2.0 * ws[3 * n + i] + 2.0 * ws[4 * n + i] + ws[5 * n + i])
             v[i] += hs / 6.0 * (ws[6 * n + i] + 2.0 * ws[7 * n + i] + 2.0 * ws[8 * n + i] + ws[9 * n + i])
     return saturated
-
-
-def step_batch(qs, vs, us, ulo, uhi, applied, saturated, ps, minvs, alpha, beta, dt, nsub, wss, wms, iwss):
-    """:func:`step` over a batch: qs, vs (B, n); us, ulo, uhi, applied (B, l); saturated (B,)
-    bool out; ps (B, P); minvs (B, n, n); scratch wss, wms, iwss with a leading batch axis."""
-    for b in prange(qs.shape[0]):
-        saturated[b] = step(
-            qs[b],
-            vs[b],
-            us[b],
-            ulo[b],
-            uhi[b],
-            applied[b],
-            ps[b],
-            minvs[b],
-            alpha,
-            beta,
-            dt,
-            nsub,
-            wss[b],
-            wms[b],
-            iwss[b],
-        )
 
 
 def project(q, v, p, minv, tol, max_iter, ws, wm, iws):

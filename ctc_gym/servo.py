@@ -93,10 +93,11 @@ Implementation
   :meth:`GeneralServoController.full_residual` / ``full_jacobian`` give the system as printed.
   The reduced residual rows are ordered [dynamics (n), φ (m), servo (l), velocity (l),
   acceleration (l)].
-* Newton as in :func:`ctc_gym.controller.step`: warm start from the quadratic extrapolation of
-  the last three solutions or from the last one (whichever was the better guess at the last
-  step); stop when max|F| <= ``tol_residual`` and max|Δw_i|/(1 + |w_i|) <= ``tol_step``; LU with
-  partial pivoting of the row- and column-equilibrated Jacobian (:func:`_equilibrate`), SVD least
+* Newton is the one solver of :mod:`ctc_gym.newton`, with this module's rows: warm start from
+  the quadratic extrapolation of the last three solutions or from the last one (whichever was
+  the better guess at the last step); stop when max|F| <= ``tol_residual`` and
+  max|Δw_i|/(1 + |w_i|) <= ``tol_step``; LU with partial pivoting of the row- and
+  column-equilibrated Jacobian (``ctc_gym.newton._equilibrate``), SVD least
   squares only if LU fails (flagged; ``condition`` is that of the unscaled Jacobian); if not
   converged, the iterate with the smallest residual is kept and ``converged`` is False — the
   output is never NaN. The statistics vector has the layout of :mod:`ctc_gym.controller`
@@ -109,7 +110,7 @@ Implementation
   already p(t_0) or φ is already met).
 
 Integration: :func:`servo_controller_kernels` (``ModelKernels``, ``ServoKernels``, n, m, l)
-returns the compiled kernels (``step``, ``step_batch``, ``reset``, residuals and Jacobians) for
+returns the compiled kernels (``step``, ``reset``, residuals and Jacobians) for
 a vector environment; :class:`GeneralServoController` has the public API of
 :class:`~ctc_gym.controller.ComputedTorqueController`.
 """
@@ -123,13 +124,12 @@ from collections.abc import Callable
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit, prange
+from numba import njit
 
-from . import _linalg
+from . import _linalg, newton
 from ._abi import as_array
 from ._jit import source_tag, specialize
-from ._linalg import copy_into, lu_factor, lu_solve, norm1, svd_solve, take
-from ._validation import gain_matrix, positive, positive_int
+from ._linalg import copy_into, lu_factor, lu_solve, take
 from .controller import (
     NUM_STATS,
     STAT_COND,
@@ -137,7 +137,7 @@ from .controller import (
     STAT_ITERATIONS,
     STAT_RESIDUAL,
     STAT_SVD,
-    LastStepMixin,
+    ComputedTorqueController,
 )
 from .models.base import ModelKernels, NatCoordModel
 
@@ -337,7 +337,6 @@ class ServoControllerKernels(NamedTuple):
     full_residual: Callable
     full_jacobian: Callable
     step: Callable
-    step_batch: Callable
     reset: Callable
 
 
@@ -360,16 +359,15 @@ _KERNEL_NAMES = (
     "reduced_jacobian",
     "full_residual",
     "full_jacobian",
-    "_equilibrate",
     "_max_abs",
-    "step",
-    "step_batch",
+    "prepare",
+    "finish",
     "reset",
 )
 #: Small helpers inlined into their callers (the large row and partial-derivative kernels are
 #: not: their call overhead is small next to their arithmetic, and inlining them several times
 #: would multiply the compile time).
-_INLINED = ("_wrap", "_views", "_accel", "_output_directions", "_reduced_q", "_equilibrate", "_max_abs")
+_INLINED = ("_wrap", "_views", "_accel", "_output_directions", "_reduced_q", "_max_abs", "prepare", "finish")
 _CACHE: dict[tuple, ServoControllerKernels] = {}
 
 # Matrix slots of the workspace ``wm`` (each (d, d), d = n + 3l + m).
@@ -427,13 +425,13 @@ def servo_controller_kernels(
     Kernel signatures (all arrays float64 and C-contiguous; ``level`` 0 or 1, see ``LEVELS``):
 
     * ``step(w, w_prev, q_prev, y_prev, level, pd, qm, vm, p, minv, kp, kd, h, tol_res,
-      tol_step, max_iter, want_cond, qdes, ydes, stats, ws, wm, iws)``: one control step in place.
+      tol_step, max_iter, want_cond, qdes, ydes, stats, ws, wm, iws)``: one control step in place
+      (the solver of :mod:`ctc_gym.newton` with this module's rows).
       ``pd`` (3, l): p, ṗ, p̈ at t_k; ``qm``, ``vm`` (n,): the measurement; ``w``
       (:func:`num_unknowns`), ``w_prev`` (:func:`history_size`), ``q_prev``, ``y_prev`` (n,):
       the memory; ``qdes``, ``ydes`` (n,), ``stats`` (NUM_STATS,): outputs; ``ws``, ``wm``:
       :func:`workspace_shapes`; ``iws``: int64 (n + 3l + m,). ``stats[STAT_CONVERGED] = −1``
       if the inputs were not finite (nothing changed).
-    * ``step_batch``: the same with a leading batch axis on every per-environment array.
     * ``reset(w, w_prev, q_prev, y_prev, level, qm, vm, pd, p, minv, h, tol, max_iter, ws, wm,
       iws) -> int``: the memory from a measurement (projection iterations, −1 on failure).
     * ``reduced_residual(w, level, q_prev, y_prev, g, pd, qm, vm, p, minv, kp, kd, h, R, ws,
@@ -469,7 +467,21 @@ def servo_controller_kernels(
         module = sys.modules[__name__]
         names = repr(tuple(getattr(f, "py_func", f).__qualname__ for f in fns_in + sfns))
         tag = source_tag(module, _linalg, *fns_in, *sfns, names, repr((n, m, l, period)))
-        fns = specialize(module, _KERNEL_NAMES, bindings, tag, parallel=("step_batch",), inline=_INLINED)
+        fns = specialize(module, _KERNEL_NAMES, bindings, tag, inline=_INLINED)
+        form = {
+            "prepare_f": fns["prepare"],
+            "residual_f": fns["reduced_residual"],
+            "jacobian_f": fns["reduced_jacobian"],
+            "finish_f": fns["finish"],
+            "NW0": n + l + m,
+            "NW1": 2 * l,
+            "N": n,
+            "NL": l,
+            "EQUILIBRATE": True,
+            "J_SLOT": _S_J,
+            "V_SLOT": _S_V,
+        }
+        fns["step"] = newton.compile_solver(form, "general" + tag)
         _CACHE[key] = ServoControllerKernels(**{f: fns[f] for f in ServoControllerKernels._fields})
     return _CACHE[key]
 
@@ -753,35 +765,6 @@ def _output_directions(q_prev, p, wm):
     return g
 
 
-def _equilibrate(J, rs, cs, nw):
-    """Scale J in place to D_r J D_c, rows then columns to unit max-norm (rs, cs: the diagonals).
-
-    Exact arithmetic takes the same Newton step. The position-level system's rows and columns
-    differ by powers of h; scaling takes the condition number of the factorised matrix from ~2e8
-    to ~2e4 on the cart-pole at h = 5 ms. Measured effect on the four runs (cart-pole, crane;
-    unbounded, saturated) at h = 5 ms: steps flagged not converged at round-off 16 instead of 20
-    of 12004 with ``tol_step`` = 1e-9, 0 instead of 6 with 1e-8. A zero or non-finite row or
-    column keeps scale 1 (LU then fails and SVD takes over)."""
-    for i in range(nw):
-        r = 0.0
-        for j in range(nw):
-            v = abs(J[i, j])
-            if v > r:
-                r = v
-        rs[i] = 1.0 / r if r > 0.0 and np.isfinite(r) else 1.0
-        for j in range(nw):
-            J[i, j] *= rs[i]
-    for j in range(nw):
-        c = 0.0
-        for i in range(nw):
-            v = abs(J[i, j])
-            if v > c:
-                c = v
-        cs[j] = 1.0 / c if c > 0.0 and np.isfinite(c) else 1.0
-        for i in range(nw):
-            J[i, j] *= cs[j]
-
-
 def _max_abs(x, size):
     r = 0.0
     for i in range(size):
@@ -791,196 +774,18 @@ def _max_abs(x, size):
     return r
 
 
-def step(
-    w,
-    w_prev,
-    q_prev,
-    y_prev,
-    level,
-    pd,
-    qm,
-    vm,
-    p,
-    minv,
-    kp,
-    kd,
-    h,
-    tol_res,
-    tol_step,
-    max_iter,
-    want_cond,
-    qdes,
-    ydes,
-    stats,
-    ws,
-    wm,
-    iws,
-):
-    """One control step, in place (see :func:`servo_controller_kernels` for the arguments):
-    Newton on the reduced system from the better of the two warm starts, then the memory
-    (q_prev, y_prev) ← the desired state at t_k, written also to (qdes, ydes)."""
-    nw = N + NL + M + 2 * NL * level
-    finite = True
-    for i in range(N):
-        finite = finite and np.isfinite(qm[i]) and np.isfinite(vm[i])
-    for r in range(3):
-        for i in range(NL):
-            finite = finite and np.isfinite(pd[r, i])
-    if not finite:  # refuse the measurement: nothing changes, the caller is told
-        stats[STAT_CONVERGED] = -1.0
-        return
-    base = 4 * N + M + 2 * NL + nw  # the first part of ws is the residual scratch
-    R, o = take(ws, base, nw)
-    w0, o = take(ws, o, nw)
-    best, o = take(ws, o, nw)
-    dw, o = take(ws, o, nw)
-    e, o = take(ws, o, nw)
-    pred, o = take(ws, o, nw)
-    rs, o = take(ws, o, nw)
-    cs, o = take(ws, o, nw)
-    J = wm[_S_J, :nw, :nw]
-    V = wm[_S_V, :nw, :nw]
-    g = _output_directions(q_prev, p, wm)
-    copy_into(w, w0, nw)  # the last solution: the fallback if no iterate is finite
-    for i in range(nw):  # quadratic extrapolation of the last three solutions
-        pred[i] = 3.0 * (w[i] - w_prev[i]) + w_prev[nw + i]
-    if w_prev[2 * nw] > 0.5:  # it beat the last solution as a guess at the last step
-        copy_into(pred, w, nw)
-    copy_into(w, best, nw)
-    best_res = np.inf
-    reduced_residual(w, level, q_prev, y_prev, g, pd, qm, vm, p, minv, kp, kd, h, R, ws, wm)
-    it = 0
-    step_size = np.inf
-    converged = False
-    svd_used = False
-    cond = np.nan
-    res = np.inf
-    while True:
-        res = _max_abs(R, nw)
-        if res < best_res:  # False for NaN
-            best_res = res
-            copy_into(w, best, nw)
-        if it > 0 and res <= tol_res and step_size <= tol_step:
-            converged = True
-            break
-        if it >= max_iter or not np.isfinite(res):
-            break
-        reduced_jacobian(w, level, q_prev, y_prev, g, pd, qm, vm, p, minv, kp, kd, h, J, ws, wm)
-        jn = norm1(J) if want_cond else 0.0
-        _equilibrate(J, rs, cs, nw)
-        for i in range(nw):
-            dw[i] = -R[i] * rs[i]
-        if lu_factor(J, iws, nw):
-            lu_solve(J, iws, dw, nw)
-            for i in range(nw):
-                dw[i] *= cs[i]
-            if want_cond:  # of the unscaled J: J⁻¹ = D_c (D_r J D_c)⁻¹ D_r
-                inv_norm = 0.0
-                for j in range(nw):
-                    for i in range(nw):
-                        e[i] = 0.0
-                    e[j] = rs[j]
-                    lu_solve(J, iws, e, nw)
-                    sj = 0.0
-                    for i in range(nw):
-                        sj += abs(cs[i] * e[i])
-                    if sj > inv_norm:
-                        inv_norm = sj
-                cond = jn * inv_norm
-        else:
-            reduced_jacobian(w, level, q_prev, y_prev, g, pd, qm, vm, p, minv, kp, kd, h, J, ws, wm)
-            for i in range(nw):
-                e[i] = -R[i]
-            svd_solve(J, e, V, dw)
-            svd_used = True
-            cond = np.inf
-        step_size = 0.0
-        for i in range(nw):
-            w[i] += dw[i]
-            s = abs(dw[i]) / (1.0 + abs(w[i]))
-            if not s <= step_size:  # NaN-safe max
-                step_size = s
-        it += 1
-        reduced_residual(w, level, q_prev, y_prev, g, pd, qm, vm, p, minv, kp, kd, h, R, ws, wm)
-    if not converged:
-        if np.isfinite(best_res):
-            copy_into(best, w, nw)
-            res = best_res
-        else:
-            copy_into(w0, w, nw)
-            res = np.inf
-    d_pred = 0.0
-    d_last = 0.0
-    for i in range(nw):
-        d_pred += abs(pred[i] - w[i])
-        d_last += abs(w0[i] - w[i])
-        w_prev[nw + i] = w_prev[i]
-        w_prev[i] = w0[i]
-    w_prev[2 * nw] = 1.0 if d_pred < d_last else 0.0
+def prepare(q_prev, p, wm):
+    """What the rows need from the memory: the output directions G = H_q(q_prev)ᵀ (n, l)."""
+    return _output_directions(q_prev, p, wm)
+
+
+def finish(w, level, q_prev, y_prev, g, pd, h, qdes, ydes):
+    """The memory (q_prev, y_prev) ← the desired state at the solution w, also into (qdes, ydes)."""
     _reduced_q(w, level, q_prev, g, h, qdes)
     for i in range(N):
         q_prev[i] = qdes[i]
         y_prev[i] = w[i]
         ydes[i] = w[i]
-    stats[STAT_ITERATIONS] = it
-    stats[STAT_RESIDUAL] = res
-    stats[STAT_COND] = cond
-    stats[STAT_CONVERGED] = 1.0 if converged else 0.0
-    stats[STAT_SVD] = 1.0 if svd_used else 0.0
-
-
-def step_batch(
-    ws_,
-    w_prevs,
-    q_prevs,
-    y_prevs,
-    level,
-    pds,
-    qms,
-    vms,
-    ps,
-    minvs,
-    kp,
-    kd,
-    h,
-    tol_res,
-    tol_step,
-    max_iter,
-    want_cond,
-    qdess,
-    ydess,
-    statss,
-    wss,
-    wms,
-    iwss,
-):
-    """:func:`step` over a batch (leading axis B on every per-environment array)."""
-    for b in prange(ws_.shape[0]):
-        step(
-            ws_[b],
-            w_prevs[b],
-            q_prevs[b],
-            y_prevs[b],
-            level,
-            pds[b],
-            qms[b],
-            vms[b],
-            ps[b],
-            minvs[b],
-            kp,
-            kd,
-            h,
-            tol_res,
-            tol_step,
-            max_iter,
-            want_cond,
-            qdess[b],
-            ydess[b],
-            statss[b],
-            wss[b],
-            wms[b],
-            iwss[b],
-        )
 
 
 def reset(w, w_prev, q_prev, y_prev, level, qm, vm, pd, p, minv, h, tol, max_iter, ws, wm, iws):
@@ -1121,7 +926,7 @@ def _metric_system(q, p, minv, cq, wg, a, jac, hq, piv):
 
 
 # ---------------------------------------------------------------------------- the Python class
-class GeneralServoController(LastStepMixin):
+class GeneralServoController(ComputedTorqueController):
     """Backward-Euler computed-torque controller with general servo constraints h(q) = p(t).
 
     Args:
@@ -1139,10 +944,13 @@ class GeneralServoController(LastStepMixin):
             outputs) or ``"velocity+acceleration"`` (also ḣ = ṗ and ḧ = p̈; equal to the closed
             form on coordinate outputs). See the module docstring.
 
-    Use exactly as :class:`~ctc_gym.controller.ComputedTorqueController`: :meth:`reset` with the
-    first measurement, then :meth:`step` at each control instant with the measured state and
-    ``desired`` = (3, l) [p; ṗ; p̈] at that instant; it returns u (l,) [N] to hold over the
-    next period.
+    It is :class:`~ctc_gym.controller.ComputedTorqueController` in the general form (the same
+    solver, memory and API): :meth:`reset` with the first measurement, then :meth:`step` at each
+    control instant with the measured state and ``desired`` = (3, l) [p; ṗ; p̈] at that
+    instant; it returns u (l,) [N] to hold over the next period. The measured default of
+    ``desired`` at :meth:`reset` is h(q), H_q q̇; the reset projects q onto φ(q) = 0,
+    h(q) = p as well, and starts λ at the free motion's multiplier (the closed form starts from
+    λ = 0; the solutions agree, only the first step's iteration count can differ).
     """
 
     def __init__(
@@ -1159,37 +967,21 @@ class GeneralServoController(LastStepMixin):
     ) -> None:
         if servo_level not in LEVELS:
             raise ValueError(f"controller.servo_level must be one of {list(LEVELS)}; got {servo_level!r}")
-        self.model = model
         self.servo = coordinate_servo(model.controlled) if servo is None else servo
         self.servo_level = servo_level
         self._level = LEVELS[servo_level]
-        Kp = model.default_gains[0] if Kp is None else Kp
-        Kd = model.default_gains[1] if Kd is None else Kd
-        self.Kp = gain_matrix("controller.Kp", Kp, model.n, model.coordinate_names)
-        self.Kd = gain_matrix("controller.Kd", Kd, model.n, model.coordinate_names)
-        self.h = positive("controller.h", h)
-        self.tol_residual = positive("controller.tol_residual", tol_residual)
-        self.tol_step = positive("controller.tol_step", tol_step)
-        self.max_iterations = positive_int("controller.max_iterations", max_iterations)
-        n = model.n
-        from .control import ControllerBinding  # (it builds on this module)
+        super().__init__(
+            model,
+            Kp,
+            Kd,
+            h,
+            tol_residual,
+            tol_step,
+            max_iterations,
+            servo=self.servo,
+            servo_level=servo_level,
+        )
 
-        #: The kernels, memory and workspace sizes of this controller, and checked calls.
-        self._ctrl = ControllerBinding(model, self.servo, servo_level)
-        self._k = self._ctrl.kernels
-        self._p = np.ascontiguousarray(model.params, dtype=np.float64)
-        self._minv = np.ascontiguousarray(model.mass_inv)
-        self._nw = self._ctrl.nw
-        self._mem = self._ctrl.memory()
-        self._w, self._w_prev, self._q_prev, self._y_prev = self._mem
-        self._qdes = np.full(n, np.nan)
-        self._ydes = np.full(n, np.nan)
-        self._stats = np.zeros(NUM_STATS)
-        self._work = self._ctrl.workspace()
-        self._ws, self._wm, self._iws = self._work
-        self._is_reset = False
-
-    # ------------------------------------------------------------------ state
     def output(self, q: np.ndarray) -> np.ndarray:
         """The servo output h(q) (l,) of one configuration q (n,)."""
         out = np.empty(self.model.l)
@@ -1202,116 +994,11 @@ class GeneralServoController(LastStepMixin):
         self.servo.output_jac(as_array("GeneralServoController", "q", q, self.model.n), self._p, out)
         return out
 
-    def reset(self, q: np.ndarray, qdot: np.ndarray, desired: np.ndarray | None = None) -> None:
-        """Start a new run from the measured state q, q̇ (each (n,)).
-
-        The controller's desired state starts at the measurement made consistent with its own
-        model and the output: φ(qᵈ) = 0, h(qᵈ) = p, Φ_q yᵈ = 0, H_q yᵈ = ṗ, with p, ṗ from
-        ``desired`` ((3, l) as in :meth:`step`; None takes the measured output h(q), H_q q̇).
-        The previous desired state is one period back; Newton's first guess is u = 0 (μ = 0) and λ
-        the multiplier of the free motion at that state (the closed form starts from λ = 0;
-        the solutions agree, only the first step's iteration count can differ).
-
-        Raises ``ValueError`` if the inputs are not finite or the constraints cannot be met.
-        """
-        q, v = self._measurement(q, qdot)
-        if desired is None:
-            pd = np.zeros((3, self.model.l))
-            pd[0] = self.output(q)
-            pd[1] = self.output_jacobian(q) @ v
-        else:
-            pd = self._desired(desired)
-        it = self._ctrl.reset(
-            self._mem,
-            q,
-            v,
-            pd,
-            self._p,
-            self._minv,
-            self.h,
-            self.tol_residual,
-            self.max_iterations,
-            self._work,
-        )
-        if it < 0:
-            self._is_reset = False
-            raise ValueError(
-                "reset: q, qdot and desired must be finite, and the servo outputs must admit a "
-                "state on the model's constraints"
-            )
-        self._qdes[:] = np.nan
-        self._ydes[:] = np.nan
-        self._stats[:] = 0.0
-        self._is_reset = True
-
-    def _desired(self, desired: np.ndarray) -> np.ndarray:
-        l = self.model.l  # noqa: E741
-        pd = np.ascontiguousarray(desired, dtype=np.float64)
-        if pd.shape != (3, l):
-            if pd.shape == (3,) and l == 1:
-                return pd.reshape(3, 1)
-            raise ValueError(f"desired must have shape {(3, l)}; got {pd.shape}")
+    def _measured_outputs(self, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        pd = np.zeros((3, self.model.l))
+        pd[0] = self.output(q)
+        pd[1] = self.output_jacobian(q) @ v
         return pd
-
-    def _measurement(self, q: np.ndarray, qdot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        n = self.model.n
-        q = np.ascontiguousarray(q, dtype=np.float64)
-        v = np.ascontiguousarray(qdot, dtype=np.float64)
-        if q.shape != (n,) or v.shape != (n,):
-            raise ValueError(f"q and qdot must each have shape ({n},); got {q.shape}, {v.shape}")
-        return q, v
-
-    def step(self, q: np.ndarray, qdot: np.ndarray, desired: np.ndarray) -> np.ndarray:
-        """One control step at t_k.
-
-        Args:
-            q, qdot: measured state at t_k, each (n,) [m], [m/s].
-            desired: (3, l) array [p; ṗ; p̈] of the output's desired value and its first two
-                time derivatives at t_k ((3,) is accepted for l = 1). The position-level mode
-                reads only the first row.
-
-        Returns:
-            u (l,) [N]: the input to hold over [t_k, t_k + h].
-        """
-        if not self._is_reset:
-            raise RuntimeError("call reset(q, qdot) before the first step")
-        q, v = self._measurement(q, qdot)
-        pd = self._desired(desired)
-        self._ctrl.step(
-            self._mem,
-            pd,
-            q,
-            v,
-            self._p,
-            self._minv,
-            self.Kp,
-            self.Kd,
-            self.h,
-            self.tol_residual,
-            self.tol_step,
-            self.max_iterations,
-            True,
-            self._qdes,
-            self._ydes,
-            self._stats,
-            self._work,
-        )
-        if self._stats[STAT_CONVERGED] < 0.0:
-            raise ValueError("q, qdot and desired must be finite; the step was not taken")
-        return self.u
-
-    # ------------------------------------------------------------------ outputs of the last step
-    @property
-    def u(self) -> np.ndarray:
-        """Input of the last step (l,) [N]."""
-        n, l = self.model.n, self.model.l  # noqa: E741
-        return self._w[n : n + l].copy()
-
-    @property
-    def lam(self) -> np.ndarray:
-        """Desired Lagrange multipliers λ (m,) of the last step."""
-        n, l, m = self.model.n, self.model.l, self.model.m  # noqa: E741
-        return self._w[n + l : n + l + m].copy()
 
     @property
     def mu(self) -> np.ndarray:
@@ -1328,11 +1015,6 @@ class GeneralServoController(LastStepMixin):
     def unknowns(self) -> np.ndarray:
         """The last solution as the full z = [q, y, u, λ(, μ1, μ2)] (:attr:`num_unknowns`,)."""
         return np.concatenate([self._qdes, self._w])
-
-    @property
-    def memory(self) -> tuple[np.ndarray, np.ndarray]:
-        """The stored previous desired state (q_prev, y_prev), each (n,) (copies)."""
-        return self._q_prev.copy(), self._y_prev.copy()
 
     # ------------------------------------------------------------------ the systems, for tests
     def _args(self, q_prev, y_prev, desired, q, qdot):

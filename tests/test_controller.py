@@ -43,7 +43,7 @@ def test_step_solves_the_full_system_eq20(model):
     ctrl.reset(q, v)
     desired = np.array([0.001, 0.01, 0.05])
     for k in range(5):
-        qu_prev, yu_prev = ctrl._qu_prev.copy(), ctrl._yu_prev.copy()
+        qu_prev, yu_prev = ctrl.memory
         ctrl.step(q, v, desired * (k + 1))
         z = ctrl.unknowns()
         F = ctrl.full_residual(z, qu_prev, yu_prev, desired * (k + 1), q, v)
@@ -96,8 +96,8 @@ def test_reset_puts_the_memory_on_the_models_constraint(model):
     v = np.array([0.3, 0.3 + 0.5 * L_plant * np.cos(psi), 0.5 * L_plant * np.sin(psi)])
     desired = np.array([q[1] + 0.01, v[1], 0.0])
     ctrl.reset(q, v, desired)
-    yu = ctrl._yu_prev
-    qu = ctrl._qu_prev + h * yu  # the desired state at t_0
+    yu = ctrl.memory[1]
+    qu = ctrl.memory[0] + h * yu  # the desired state at t_0
     qd = np.array([qu[0], desired[0], qu[1]])
     yd = np.array([yu[0], desired[1], yu[1]])
     assert abs(0.5 * ((qd[1] - qd[0]) ** 2 + qd[2] ** 2 - model.L**2)) <= 1e-9
@@ -117,10 +117,10 @@ def test_reset_keeps_a_consistent_measurement_as_it_is(model):
     q = np.array([0.2, 0.2 + np.sin(psi), -np.cos(psi)])
     v = np.array([0.3, 0.3 + np.cos(psi) * w, np.sin(psi) * w])
     ctrl.reset(q, v, np.array([q[1], v[1], 0.0]))
-    assert np.array_equal(ctrl._qu_prev, q[[0, 2]] - h * v[[0, 2]])
-    assert np.array_equal(ctrl._yu_prev, v[[0, 2]])
+    assert np.array_equal(ctrl.memory[0], q[[0, 2]] - h * v[[0, 2]])
+    assert np.array_equal(ctrl.memory[1], v[[0, 2]])
     ctrl.reset(q, v)  # desired None: the measured controlled coordinates
-    assert np.array_equal(ctrl._qu_prev, q[[0, 2]] - h * v[[0, 2]])
+    assert np.array_equal(ctrl.memory[0], q[[0, 2]] - h * v[[0, 2]])
     with pytest.raises(ValueError, match="finite"):
         ctrl.reset(q, v, np.array([np.nan, 0.0, 0.0]))
     with pytest.raises(RuntimeError, match="reset"):  # a refused reset leaves no usable memory

@@ -11,14 +11,10 @@ from ctc_gym.models import CartPoleModel, CraneHoistModel
 from ctc_gym.plant import Plant
 from ctc_gym.servo import (
     LEVELS,
-    NUM_STATS,
-    STAT_CONVERGED,
     GeneralServoController,
     angle_servo,
     coordinate_servo,
-    history_size,
     servo_controller_kernels,
-    workspace_shapes,
 )
 
 POSITION, VEL_ACC = "position", "velocity+acceleration"
@@ -225,8 +221,8 @@ def test_reset_projects_onto_constraints_and_output(model, level):
     assert abs(qd[1] - desired[0]) <= 1e-9 and abs(yd[1] - desired[1]) <= 1e-9
     cf = ComputedTorqueController(model, h=h)
     cf.reset(q, v, desired)
-    assert np.allclose(q_prev[[0, 2]], cf._qu_prev, atol=1e-9)
-    assert np.allclose(y_prev[[0, 2]], cf._yu_prev, atol=1e-9)
+    assert np.allclose(q_prev[[0, 2]], cf.memory[0], atol=1e-9)
+    assert np.allclose(y_prev[[0, 2]], cf.memory[1], atol=1e-9)
     with pytest.raises(ValueError, match="finite"):
         ctrl.reset(q, v, np.array([np.nan, 0.0, 0.0]))
     with pytest.raises(RuntimeError, match="reset"):
@@ -331,38 +327,3 @@ def test_rope_angle_output_tracks_in_closed_loop(model, level):
     assert 1.8 <= errs[0.01] / errs[0.005] <= 2.2
 
 
-@pytest.mark.expensive
-@pytest.mark.parametrize("level", [POSITION, VEL_ACC])
-def test_step_batch_matches_step(model, level):
-    """The batch kernel over two environments gives the single kernel's results."""
-    n, l, m = model.n, model.l, model.m  # noqa: E741
-    lev = LEVELS[level]
-    k = servo_controller_kernels(model.kernels, coordinate_servo(model.controlled), n, m, l)
-    ctrl = GeneralServoController(model, servo_level=level)
-    B = 2
-    qs = np.array([[0.0, 0.0, -1.0], [0.1, 0.1 + np.sin(0.05), -np.cos(0.05)]])
-    vs = np.zeros((B, n))
-    pds = np.array([[[0.01], [0.1], [0.5]], [[0.14], [0.0], [-0.2]]])
-    ws_shape, wm_shape = workspace_shapes(n, m, l)
-    ws = np.zeros((B, ctrl._nw))
-    w_prev = np.zeros((B, history_size(n, m, l, lev)))
-    q_prev, y_prev = np.zeros((B, n)), np.zeros((B, n))
-    for b in range(B):
-        ctrl.reset(qs[b], vs[b], pds[b])
-        ws[b], w_prev[b] = ctrl._w, ctrl._w_prev
-        q_prev[b], y_prev[b] = ctrl.memory
-    qdes, ydes, stats = np.zeros((B, n)), np.zeros((B, n)), np.zeros((B, NUM_STATS))
-    p = np.tile(model.params, (B, 1))
-    minv = np.tile(model.mass_inv, (B, 1, 1))
-    wss, wms = np.zeros((B,) + ws_shape), np.zeros((B,) + wm_shape)
-    iws = np.zeros((B, n + 3 * l + m), dtype=np.int64)
-    args = (ctrl.Kp, ctrl.Kd, ctrl.h, 1e-9, 1e-9, 20, True)
-    k.step_batch(
-        ws, w_prev, q_prev, y_prev, lev, pds, qs, vs, p, minv, *args, qdes, ydes, stats, wss, wms, iws
-    )
-    for b in range(B):
-        ctrl.reset(qs[b], vs[b], pds[b])
-        u = ctrl.step(qs[b], vs[b], pds[b])
-        assert stats[b, STAT_CONVERGED] == 1.0
-        assert np.allclose(ws[b, n : n + l], u, rtol=0, atol=1e-12)
-        assert np.allclose(qdes[b], ctrl.q_des, rtol=0, atol=1e-14)

@@ -56,55 +56,40 @@ class EnvKernels(NamedTuple):
 _CACHE: dict[tuple, EnvKernels] = {}
 
 
-def env_kernels(
-    model_kernels,
-    plant_k,
-    ctrl_k,
-    cidx: tuple[int, ...],
-    n: int,
-    m: int,
-    d: int,
-    servo=None,
-    level: int = 0,
-    l: int = 0,  # noqa: E741
-) -> EnvKernels:
-    """The environment kernels for one model with n coordinates, m constraints, controlled
-    coordinates ``cidx`` and d derived quantities (specialised once per model kind; the sizes
-    are compile-time constants). ``servo``: the :class:`ctc_gym.servo.ServoKernels` of outputs
-    in their general form (then ``ctrl_k`` is the general controller, at ``level``, for ``l``
-    outputs), or None.
+def env_kernels(model_kernels, plant_k, ctrl, d: int) -> EnvKernels:
+    """The environment kernels for one model, its plant kernels ``plant_k``, its controller
+    ``ctrl`` (a :class:`ctc_gym.control.ControllerBinding`: the form, the sizes, the solver) and d
+    derived quantities (specialised once per model kind; the sizes are compile-time constants).
     Each kernel compiles (or loads from numba's cache) at its first call: a single env never
     compiles the parallel :func:`step_chunks`."""
-    key = (id(model_kernels), id(plant_k), id(ctrl_k), n, m, d, id(servo), level)
+    n, m, nl = ctrl.n, ctrl.m, ctrl.l
+    cidx = tuple(ctrl.model.controlled)
+    servo = ctrl.servo
+    key = (id(model_kernels), id(plant_k), id(ctrl.kernels), n, m, d, id(servo), ctrl.level)
     if key not in _CACHE:
-        if servo is None:
-            nl, nw, uoff, extra = len(cidx), n + m, n - len(cidx), {}
-        else:
-            from .. import servo as servo_mod
-
-            nl = l
-            nw, uoff = servo_mod.num_unknowns(n, m, nl, level), n
+        extra = {}
+        if ctrl.general:
             period = tuple(float(x) for x in servo.period) if servo.period else (0.0,) * nl
             extra = {
-                "HOFF": servo_mod.workspace_shapes(n, m, nl)[0][0],
+                "HOFF": ctrl.ws_shape[0],
                 "out_f": servo.output,
                 "out_jac_f": servo.output_jac,
                 "GENERAL": True,
-                "LEVEL": level,
                 "PERIOD": np.array(period, dtype=np.float64),
             }
         bindings = {
             "plant_step_f": plant_k.step,
             "residuals_f": plant_k.residuals,
-            "ctrl_step_f": ctrl_k.step,
+            "ctrl_step_f": ctrl.kernels.step,
             "derived_f": model_kernels.derived,
             "CIDX": np.array(cidx, dtype=np.int64),
             "N": n,
             "NL": nl,
-            "NW": nw,
-            "NQP": n if servo is not None else n - nl,
-            "UOFF": uoff,
+            "NW": ctrl.nw,
+            "NQP": ctrl.nmem,
+            "UOFF": ctrl.u_offset,
             "ND": d,
+            "LEVEL": ctrl.level,
             **extra,
         }
         module = sys.modules[__name__]
@@ -115,9 +100,9 @@ def env_kernels(
             _linalg,
             model_kernels.derived,
             plant_k.step,
-            ctrl_k.step,
             *fns_out,
-            repr((tuple(cidx), n, m, d, bindings["NL"], level, servo is not None)),
+            ctrl.tag,
+            repr((cidx, n, m, d, nl, ctrl.level, ctrl.general)),
         )
         fns = specialize(
             module,
@@ -176,57 +161,31 @@ def observe_one(b, sc, st, pl, ct, tk, ou, sw):
     ydes = row(ct.ydes, b, n)
     if st.residual:
         w = row(ct.w, b, NW)
-        if GENERAL:
-            ctrl_step_f(
-                w,
-                row(ct.hist, b, 2 * NW + 1),
-                row(ct.qu_prev, b, NQP),
-                row(ct.yu_prev, b, NQP),
-                LEVEL,
-                yc,
-                mq,
-                mv_,
-                st.pn,
-                st.minvn,
-                st.kp,
-                st.kd,
-                st.h,
-                st.tol_r,
-                st.tol_s,
-                st.maxit,
-                False,
-                qdes,
-                ydes,
-                row(ct.stats, b, 5),
-                row(sw.cws, sc, sw.kc),
-                sw.wm[sc, 1],
-                row(sw.ciws, sc, sw.kci),
-            )
-        else:
-            ctrl_step_f(
-                w,
-                row(ct.hist, b, 2 * NW + 1),
-                row(ct.qu_prev, b, NQP),
-                row(ct.yu_prev, b, NQP),
-                yc,
-                mq,
-                mv_,
-                st.pn,
-                st.minvn,
-                st.kp,
-                st.kd,
-                st.h,
-                st.tol_r,
-                st.tol_s,
-                st.maxit,
-                False,
-                qdes,
-                ydes,
-                row(ct.stats, b, 5),
-                row(sw.cws, sc, sw.kc),
-                sw.wm[sc, 1],
-                row(sw.ciws, sc, sw.kci),
-            )
+        ctrl_step_f(  # the one solver (ctc_gym.newton); LEVEL is 0 in the closed form
+            w,
+            row(ct.hist, b, 2 * NW + 1),
+            row(ct.qu_prev, b, NQP),
+            row(ct.yu_prev, b, NQP),
+            LEVEL,
+            yc,
+            mq,
+            mv_,
+            st.pn,
+            st.minvn,
+            st.kp,
+            st.kd,
+            st.h,
+            st.tol_r,
+            st.tol_s,
+            st.maxit,
+            False,
+            qdes,
+            ydes,
+            row(ct.stats, b, 5),
+            row(sw.cws, sc, sw.kc),
+            sw.wm[sc, 1],
+            row(sw.ciws, sc, sw.kci),
+        )
         for j in range(nl):
             uctc[j] = w[UOFF + j]
     o = 0

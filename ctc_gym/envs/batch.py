@@ -261,19 +261,7 @@ class SimBatch:
         nom, pm = self.opts.nominal, self.opts.plant_model
         self.pk = plant_kernels(pm.kernels, pm.n, pm.m, pm.l)
         self.ctrl = ControllerBinding.for_system(nom, self.opts.system)
-        sv = self.opts.system.servo
-        self.ek = K.env_kernels(
-            nom.kernels,
-            self.pk,
-            self.ctrl.kernels,
-            nom.controlled,
-            nom.n,
-            nom.m,
-            len(nom.derived_names),
-            servo=sv,
-            level=self.ctrl.level,
-            l=nom.l,
-        )
+        self.ek = K.env_kernels(nom.kernels, self.pk, self.ctrl, len(nom.derived_names))
 
     # ------------------------------------------------------------------ tables in one array
     def _slot(self, entry: dict[str, Any]) -> int:
