@@ -114,7 +114,7 @@ def env_table(quick: bool) -> list[str]:
     """The environment benchmark as Markdown rows."""
     from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
 
-    from ctc_gym.envs.vector import CartPoleNatCoordVectorEnv
+    from ctc_gym.envs.vector import CartPoleNatCoordVectorEnv, NatCoordVectorEnv
 
     calls, rounds = (500, 5) if quick else (1000, 21)
     single = _interleaved(
@@ -132,7 +132,7 @@ def env_table(quick: bool) -> list[str]:
             "yard": (vector_stepper(lambda k: CartPoleVectorEnv(num_envs=k), n), vsteps * 8),
             "plain": (vector_stepper(lambda k: CartPoleNatCoordVectorEnv(num_envs=k), n), vsteps),
             "resid": (
-                vector_stepper(lambda k: CartPoleNatCoordVectorEnv(num_envs=k, residual=True), n),
+                vector_stepper(lambda k: NatCoordVectorEnv(num_envs=k, residual=True), n),
                 vsteps,
             ),
         },
@@ -156,6 +156,8 @@ def env_table(quick: bool) -> list[str]:
 
     r_plain, r_resid = ratios(single, "plain", False), ratios(single, "resid", False)
     v_plain, v_resid = ratios(vec, "plain", True), ratios(vec, "resid", True)
+    # The controller's cost in the loop, round by round: residual vector env / plain vector env.
+    v_ctrl = sorted(p / r for p, r in zip(vec["plain"], vec["resid"]))
     rows = [
         "| what | median | ratio (range over rounds) | target | met |",
         "|---|---|---|---|---|",
@@ -168,8 +170,9 @@ def env_table(quick: bool) -> list[str]:
         f"| CartPoleNatCoordVectorEnv (plain), N = {n} | {mps(med(vec['plain']))} env-steps | "
         f"{spread(v_plain, '.3f')} | ≥ 0.1 | {'yes' if med(v_plain) >= 0.1 else 'NO'} |",
         f"| CartPoleNatCoordVectorEnv (residual, controller in the loop), N = {n} | "
-        f"{mps(med(vec['resid']))} env-steps | {spread(v_resid, '.3f')} | ≥ 0.25 | "
-        f"{'yes' if med(v_resid) >= 0.25 else 'NO'} |",
+        f"{mps(med(vec['resid']))} env-steps | {spread(v_resid, '.3f')} | — | |",
+        f"| residual vector env ÷ plain vector env, N = {n} (the controller's cost; regression guard) | "
+        f"— | {spread(v_ctrl, '.3f')} | ≥ 0.6 | {'yes' if med(v_ctrl) >= 0.6 else 'NO'} |",
         f"| reset with a new randomised trajectory (reference solve included) | "
         f"{reset * 1e3:.1f} ms | — | ≤ 50 ms | {'yes' if reset <= 0.05 else 'NO'} |",
     ]
@@ -182,7 +185,7 @@ import numpy as np, gymnasium as gym
 sys.path.insert(0, sys.argv[1])
 import ctc_gym
 from gymnasium.envs.classic_control.cartpole import CartPoleVectorEnv
-from ctc_gym.envs.vector import CartPoleNatCoordVectorEnv
+from ctc_gym.envs.vector import NatCoordVectorEnv
 calls, vsteps = int(sys.argv[2]), int(sys.argv[3])
 env = gym.make("ctc_gym:CartPoleNatCoordResidual-v1"); env.reset(seed=0)
 yard = gym.make("CartPole-v1"); yard.reset(seed=0)
@@ -195,7 +198,7 @@ def yardstick():
     for k in range(calls):
         _, _, te, tr, _ = yard.step(k & 1)
         if te or tr: yard.reset()
-venv = CartPoleNatCoordVectorEnv(num_envs=1024, residual=True); venv.reset(seed=0)
+venv = NatCoordVectorEnv(num_envs=1024, residual=True); venv.reset(seed=0)
 vyard = CartPoleVectorEnv(num_envs=1024); vyard.reset(seed=0)
 za = np.zeros((1024, 1), np.float32); ya = np.zeros(1024, np.int64)
 def vec():

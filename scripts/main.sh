@@ -1,11 +1,22 @@
 #!/usr/bin/env bash
 # The main job: install, reproduce the paper's Fig. 3 and Fig. 4 (figures, CSV, JSON, table),
 # then evaluate the baselines and the shipped residual agents on every scenario (table, plots),
-# and compute the physical limit under saturation.
+# and compute the physical limit under saturation. Each stage prints its wall-clock time.
 # Output: results/reproduce/, results/evaluate/ and results/limits/
 set -euo pipefail
 cd "$(dirname "$0")/.."
-bash scripts/install.sh
-python -m ctc_gym reproduce --out results/reproduce
-python -m baselines.evaluate --out results/evaluate
-python -m baselines.limits --out results/limits
+
+stage() {  # stage NAME COMMAND...: run it, then print how long it took
+    local name="$1"
+    shift
+    local t0=$SECONDS
+    echo "== ${name}"
+    "$@"
+    echo "== ${name}: $((SECONDS - t0)) s"
+}
+
+stage install bash scripts/install.sh
+stage reproduce python -m ctc_gym reproduce --out results/reproduce
+stage evaluate python -m baselines.evaluate --out results/evaluate
+stage limits python -m baselines.limits --out results/limits
+echo "== main job: ${SECONDS} s"
