@@ -91,11 +91,13 @@ def test_the_coincident_case_equals_sync_time_limit():
     native.reset(seed=5)
     sync.reset(seed=5)
     seen = False
-    for _ in range(50):
+    for k in range(50):
         a = rng.uniform(-1, 1, (2, 2))
         n_out, s_out = native.step(a), sync.step(a)
         for i in (2, 3):
-            np.testing.assert_array_equal(n_out[i], s_out[i])
+            np.testing.assert_array_equal(
+                n_out[i], s_out[i], err_msg=f"step {k}, {('', '', 'term', 'trunc')[i]}"
+            )
         seen = seen or bool((n_out[2] & n_out[3]).any())
     assert seen, "the case no longer has a termination on the last step"
 
