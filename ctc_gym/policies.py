@@ -13,19 +13,23 @@ class ComputedTorquePolicy:
     """Backward-Euler computed-torque control (eqs. (16)-(21)) acting from observations alone.
 
     Built from the environment it acts on (a single env, a wrapped one, or the native vector
-    env): it reads the nominal model, the gains, h and ``force_scale`` there. On
-    ``CartPoleNatCoord-v1`` it returns the normalised force u / force_scale; on the residual env
-    the controller already runs inside, so the reference policy is the zero residual.
+    env) of any registered system: it reads the nominal model, the gains, h and
+    ``force_scale`` there, and runs that env's own controller — the same servo form (closed, or
+    general for outputs that are not coordinates, as the elastic shaft's rotor angle), kernels
+    and sizes, from :class:`ctc_gym.control.ControllerBinding`. On a plain id (e.g.
+    ``CartPoleNatCoord-v1``) it returns the normalised inputs u / force_scale; on the residual
+    env the controller already runs inside, so the reference policy is the zero residual.
 
     ``predict(observation, state=None, episode_start=None, deterministic=True)`` accepts one
     observation (obs_dim,) or a batch (B, obs_dim) and returns ``(action, state)``; the action is
     float64 also on the float32 action spaces of the -v1 ids (the environments take any real
     array, and a float32 force would differ from the controller's by ~1e-6 N). The
     controller's memory (its previous desired state, its last three Newton solutions) travels
-    in ``state``, an array (B, S); rows with ``episode_start`` (or every row when ``state`` is
-    None) restart from the measurement in the observation, made consistent with the nominal
-    model's constraints (see :meth:`ComputedTorqueController.reset`), exactly as the residual
-    env's internal controller does, so the actions equal that controller's force to rounding.
+    in ``state``, an array (B, S) with S = ``policy.state_size``; rows with ``episode_start``
+    (or every row when ``state`` is None) restart from the measurement in the observation,
+    made consistent with the nominal model's constraints (see
+    :meth:`ComputedTorqueController.reset`), exactly as the residual env's internal controller
+    does, so the actions equal that controller's inputs to rounding.
     """
 
     def __init__(self, env: Any) -> None:
