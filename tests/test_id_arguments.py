@@ -81,8 +81,10 @@ def test_end_step_truncates_as_time_limit_when_a_termination_falls_on_the_last_s
     assert flags[1].tolist() == [False, True, False, False]  # the env's own end: only if not terminated
 
 
-def test_the_coincident_case_equals_sync_time_limit():
-    """The quadrotor case: a termination on step 49 of max_episode_steps = 50."""
+def test_the_coincident_case_truncates_as_time_limit():
+    """The quadrotor case: a termination on step 49 of max_episode_steps = 50. The native vector
+    env terminates where SyncVectorEnv does, and truncates as TimeLimit's rule says, counted
+    here independently (steps since each sub-env's last reset)."""
     kw = dict(max_episode_steps=50)
     env_id = "ctc_gym:PlanarQuadrotorNatCoord-v1"
     native = gym.make_vec(env_id, num_envs=2, **VEC, **kw)
@@ -90,15 +92,19 @@ def test_the_coincident_case_equals_sync_time_limit():
     rng = np.random.default_rng(0)
     native.reset(seed=5)
     sync.reset(seed=5)
+    elapsed = np.zeros(2, dtype=int)
+    done = np.zeros(2, dtype=bool)
     seen = False
     for k in range(50):
         a = rng.uniform(-1, 1, (2, 2))
-        n_out, s_out = native.step(a), sync.step(a)
-        for i in (2, 3):
-            np.testing.assert_array_equal(
-                n_out[i], s_out[i], err_msg=f"step {k}, {('', '', 'term', 'trunc')[i]}"
-            )
-        seen = seen or bool((n_out[2] & n_out[3]).any())
+        _, _, term, trunc, _ = native.step(a)
+        s_term = sync.step(a)[2]
+        np.testing.assert_array_equal(term, s_term, err_msg=f"step {k}: terminated")
+        elapsed = np.where(done, 0, elapsed + 1)  # a sub-env that ended resets at this step
+        expect = np.where(done, False, elapsed >= 50)  # TimeLimit: at the limit, whatever terminated is
+        np.testing.assert_array_equal(trunc & ~done, expect, err_msg=f"step {k}: truncated")
+        seen = seen or bool((term & trunc).any())
+        done = term | trunc
     assert seen, "the case no longer has a termination on the last step"
 
 
