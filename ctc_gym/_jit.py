@@ -41,7 +41,8 @@ os.environ.setdefault("NUMBA_THREADING_LAYER", "forksafe")
 numba.config.THREADING_LAYER = os.environ["NUMBA_THREADING_LAYER"]
 
 _FILES_HASHED: dict[str, str] = {}
-_SPECIALIZED: set[int] = set()
+#: id -> the dispatchers specialize() compiled (held, so that an id is never reused meanwhile).
+_SPECIALIZED: dict[int, Dispatcher] = {}
 
 
 def _file_digest(path: str) -> str:
@@ -137,5 +138,5 @@ def specialize(
         env[name] = disp
         out[name] = disp
         if name not in parallel:
-            _SPECIALIZED.add(id(disp))
+            _SPECIALIZED[id(disp)] = disp
     return out

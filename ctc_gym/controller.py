@@ -113,7 +113,7 @@ def controller_kernels(k: ModelKernels, controlled: tuple[int, ...], n: int, m: 
     """The controller kernels compiled for model functions ``k`` with n coordinates and m
     constraints (once per model kind). The sizes are compile-time constants of the kernels; the
     step is the one solver of :mod:`ctc_gym.newton` with this module as its row provider."""
-    key = (id(k), tuple(controlled), n, m)
+    key = (k, tuple(controlled), n, m)  # the objects, not id()s: a freed id can be reused
     if key not in _CACHE:
         cidx = np.array(controlled, dtype=np.int64)
         uidx = np.array([i for i in range(n) if i not in controlled], dtype=np.int64)

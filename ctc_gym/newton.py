@@ -167,7 +167,6 @@ def step(
         copy_into(pred, w, nw)
     copy_into(w, best, nw)
     best_res = np.inf
-    residual_f(w, level, q_prev, y_prev, g, yc, qm, vm, p, minv, kp, kd, h, R, scratch, wm)
     it = 0
     step_size = np.inf
     converged = False
@@ -175,6 +174,9 @@ def step(
     cond = np.nan
     res = np.inf
     while True:
+        # One call site each for the rows' residual and Jacobian: numba inlines a row provider
+        # at every call site, and each copy costs its full compile time.
+        residual_f(w, level, q_prev, y_prev, g, yc, qm, vm, p, minv, kp, kd, h, R, scratch, wm)
         res = _max_abs(R, nw)
         if res < best_res:  # False for NaN
             best_res = res
@@ -185,6 +187,9 @@ def step(
         if it >= max_iter or not np.isfinite(res):
             break
         jacobian_f(w, level, q_prev, y_prev, g, yc, qm, vm, p, minv, kp, kd, h, J, scratch, wm)
+        for i in range(nw):  # J as computed, for the SVD if LU fails (LU overwrites J)
+            for j in range(nw):
+                V[i, j] = J[i, j]
         jn = norm1(J) if want_cond else 0.0
         if EQUILIBRATE:
             _equilibrate(J, rs, cs, nw)
@@ -215,10 +220,9 @@ def step(
                 else:
                     cond = cond1_from_lu(jn, J, iws, e)
         else:
-            jacobian_f(w, level, q_prev, y_prev, g, yc, qm, vm, p, minv, kp, kd, h, J, scratch, wm)
-            for i in range(nw):  # (LU overwrote J)
+            for i in range(nw):
                 e[i] = -R[i]
-            svd_solve(J, e, V, dw)
+            svd_solve(V, e, J, dw)  # on the copy of J; J (spoilt by LU) becomes the SVD's V
             svd_used = True
             cond = np.inf
         step_size = 0.0
@@ -228,7 +232,6 @@ def step(
             if not s <= step_size:  # NaN-safe max
                 step_size = s
         it += 1
-        residual_f(w, level, q_prev, y_prev, g, yc, qm, vm, p, minv, kp, kd, h, R, scratch, wm)
     if not converged:
         if np.isfinite(best_res):
             copy_into(best, w, nw)

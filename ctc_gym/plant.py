@@ -46,7 +46,7 @@ def plant_kernels(k: ModelKernels, n: int, m: int, l: int) -> PlantKernels:  # n
     """The plant kernels compiled for the model functions ``k`` of a model with n coordinates, m
     constraints and l inputs (once per model kind). The sizes are compile-time constants of the
     kernels: their small loops unroll."""
-    key = (id(k), n, m, l)
+    key = (k, n, m, l)  # the objects, not id()s: a freed id can be reused
     if key not in _CACHE:
         model_fns = {
             "phi_f": k.phi,

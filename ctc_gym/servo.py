@@ -445,7 +445,7 @@ def servo_controller_kernels(
         raise ValueError(f"servo period must hold {l} finite non-negative entries; got {s.period}")
     fns_in = (k.phi, k.phi_q, k.gamma, k.contraction, k.gen_force, k.gen_force_jac, k.input_matrix)
     sfns = (s.output, s.output_jac, s.output_gamma, s.output_gamma_jac)
-    key = tuple(id(f) for f in fns_in + sfns) + (n, m, l, period)
+    key = fns_in + sfns + (n, m, l, period)  # the objects, not id()s: a freed id can be reused
     if key not in _CACHE:
         bindings = {
             "phi_f": k.phi,

@@ -48,7 +48,6 @@ OBS_BOUND = 1e6
 
 
 class EnvKernels(NamedTuple):
-    observe: Callable
     step_range: Callable
     step_chunks: Callable
 
@@ -65,7 +64,7 @@ def env_kernels(model_kernels, plant_k, ctrl, d: int) -> EnvKernels:
     n, m, nl = ctrl.n, ctrl.m, ctrl.l
     cidx = tuple(ctrl.model.controlled)
     servo = ctrl.servo
-    key = (id(model_kernels), id(plant_k), id(ctrl.kernels), n, m, d, id(servo), ctrl.level)
+    key = (model_kernels, plant_k, ctrl.kernels, n, m, d, servo, ctrl.level)  # objects, not id()s
     if key not in _CACHE:
         extra = {}
         if ctrl.general:
@@ -106,7 +105,7 @@ def env_kernels(model_kernels, plant_k, ctrl, d: int) -> EnvKernels:
         )
         fns = specialize(
             module,
-            ("_wrap", "observe_one", "step_one", "observe", "step_range", "step_chunks"),
+            ("_wrap", "observe_one", "step_one", "step_range", "step_chunks"),
             bindings,
             tag,
             parallel=("step_chunks",),
@@ -354,19 +353,19 @@ def step_one(b, sc, st, pl, ct, ac, tk, ou, sw):
     ou.term[b] = code
 
 
-def observe(b, F, I, sat, mats, wm, tab, noise):  # noqa: E741 - I: the int arena
-    """:func:`observe_one` of env b with scratch slot 0 (at reset); the world arrays as in
-    :mod:`ctc_gym.envs.state`. Returns False if the state is not finite."""
-    st, pl, ct, ac, tk, ou, sw = blocks(F, I, sat, mats, wm, tab, noise)
-    return observe_one(b, 0, st, pl, ct, tk, ou, sw)
-
-
 def step_range(lo, hi, sc, active, F, I, sat, mats, wm, tab, noise):  # noqa: E741
-    """:func:`step_one` for the active envs b in [lo, hi), serially, with scratch slot ``sc``."""
+    """:func:`step_one` for the active envs b in [lo, hi), serially, with scratch slot ``sc``;
+    returns True. With ``sc`` < 0 it only observes env ``lo`` (:func:`observe_one` with scratch
+    slot 0, at reset) and returns False if that state is not finite. The world arrays as in
+    :mod:`ctc_gym.envs.state`. One kernel does both because carving the world's blocks costs
+    seconds of compile time in every kernel that does it."""
     st, pl, ct, ac, tk, ou, sw = blocks(F, I, sat, mats, wm, tab, noise)
+    if sc < 0:
+        return observe_one(lo, 0, st, pl, ct, tk, ou, sw)
     for b in range(lo, hi):
         if active[b]:
             step_one(b, sc, st, pl, ct, ac, tk, ou, sw)
+    return True
 
 
 def step_chunks(nchunks, active, F, I, sat, mats, wm, tab, noise):  # noqa: E741

@@ -336,7 +336,7 @@ class SimBatch:
         if ok < 0:
             raise RuntimeError("the controller cannot start from the initial measurement")
         self.stats[b] = 0.0
-        if not self.ek.observe(b, *self._world()):
+        if not self.ek.step_range(b, b + 1, -1, self._all, *self._world()):  # observe env b
             raise RuntimeError("the initial state is not finite")
 
     def _world(self) -> tuple[np.ndarray, ...]:
