@@ -1,9 +1,9 @@
 """Validated run configuration, loaded from YAML.
 
-Schema (every key optional; defaults are the paper's, Fig. 3)::
+Schema (every key optional; defaults are the paper's, Fig. 3), with the cart-pole as the example::
 
     name: unbounded                 # case name used for output files
-    system: cartpole                # which model (see SYSTEMS)
+    system: cartpole                # which model (see SYSTEMS; default DEFAULT_SYSTEM)
     model: {m1: 1.0, m2: 1.0, L: 1.0, g: 9.81}              # + viscous, coulomb, coulomb_smoothing
     # (system: crane_hoist: model {m1, m2, m_w, g, ...}; trajectory {duration, x2: {x0, moves},
     #  z2: {x0, moves}}, see the bundled case ctc_gym/configs/crane_hoist.yaml)
@@ -38,7 +38,7 @@ from . import _bundled
 from ._validation import gain_matrix, in_range
 from ._yaml import MAX_YAML_BYTES, MAX_YAML_DEPTH, _clip, load_yaml_text
 from .controller import ComputedTorqueController
-from .models import REGISTRY
+from .models import DEFAULT_SYSTEM, REGISTRY
 from .models.base import NatCoordModel
 from .plant import Plant, check_force_limit
 from .trajectory import ArctanTrajectory
@@ -193,7 +193,7 @@ class Config:
     """
 
     name: str = "unbounded"
-    system: str = "cartpole"
+    system: str = DEFAULT_SYSTEM
     model: dict[str, float] = field(default_factory=dict)
     controller: dict[str, Any] = field(default_factory=dict)
     plant: dict[str, Any] = field(default_factory=dict)
@@ -278,7 +278,7 @@ class Config:
             unknown = set(data) - _TOP_KEYS
             if unknown:
                 raise ValueError(f"unknown key(s) {sorted(unknown)} in config; allowed: {sorted(_TOP_KEYS)}")
-            system = _check_system(data.get("system", "cartpole"))
+            system = _check_system(data.get("system", DEFAULT_SYSTEM))
             traj = data.get("trajectory")
             if traj is None:
                 traj = {}

@@ -25,6 +25,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv, VecEnvWrapper
 
 from .envs.vector import NatCoordVectorEnv
+from .models import DEFAULT_SYSTEM
 from .models.base import REGISTRY
 
 #: Wrappers of a ``gymnasium.make`` + ``Monitor`` env whose behaviour the adapter has built in: the
@@ -91,7 +92,7 @@ class NativeVecEnv(VecEnv):
     def _make_spec(residual: bool, kwargs: dict[str, Any]) -> gym.envs.registration.EnvSpec | None:
         """The registered spec of the matching single env, with ``kwargs`` as ``gymnasium.make``
         would merge them (``max_episode_steps`` goes to the spec's own field)."""
-        sys_ = REGISTRY.get(kwargs.get("system", "cartpole"))
+        sys_ = REGISTRY.get(kwargs.get("system", DEFAULT_SYSTEM))
         stem = sys_.env_name(bool(residual)) if sys_ is not None else None
         version = "v1" if kwargs.get("action_dtype", "float64") in ("float32", np.float32) else "v0"
         env_id = f"{stem}-{version}"

@@ -150,8 +150,12 @@ def test_reward_terms_sum_to_reward():
     rng = np.random.default_rng(1)
     for _ in range(300):
         _, r, te, tr, info = env.step(rng.uniform(-1, 1, size=1))
+        terms = sorted(k for k in info if k.startswith("reward_"))
+        # the cart-pole's derived quantity is ψ; its old name reward_swing is an alias, not a term
+        assert terms == ["reward_effort", "reward_psi", "reward_swing", "reward_tracking"]
+        assert info["reward_swing"] == info["reward_psi"]
         assert r == pytest.approx(
-            info["reward_tracking"] + info["reward_swing"] + info["reward_effort"], rel=1e-12, abs=1e-15
+            info["reward_tracking"] + info["reward_psi"] + info["reward_effort"], rel=1e-12, abs=1e-15
         )
         assert info["reward_tracking"] <= 0 and info["reward_effort"] <= 0
 
@@ -227,7 +231,24 @@ def test_off_path_terminates_with_reason():
     while not te and steps < 1500:
         _, _, te, tr, info = env.step(np.array([1.0]))  # 10 N, always
         steps += 1
-    assert te and info["termination_reason"] == "payload_off_path" and steps < 300
+    assert te and info["termination_reason"] == "output_off_path" and steps < 300
+    assert info["legacy_termination_reason"] == "payload_off_path"  # the cart-pole ids' old name
+
+
+def test_off_path_in_the_vector_env_with_the_old_name_beside():
+    venv = gym.make_vec(IDS[0], num_envs=2, vectorization_mode="vector_entry_point")
+    venv.reset(seed=0)
+    for _ in range(300):
+        _, _, te, _, info = venv.step(np.array([[1.0], [0.0]]))  # sub-env 0 pushed off its path
+        if te.any():
+            break
+    assert te.tolist() == [True, False]
+    assert info["termination_reason"][0] == "output_off_path"
+    assert info["_termination_reason"].tolist() == [True, False]
+    assert info["legacy_termination_reason"][0] == "payload_off_path"
+    assert info["_legacy_termination_reason"].tolist() == [True, False]
+    assert np.array_equal(info["reward_swing"], info["reward_psi"])
+    venv.close()
 
 
 def test_actuator_delay_applies_previous_command():

@@ -18,7 +18,7 @@ from gymnasium import spaces
 
 from ..models.base import System
 from .batch import SimBatch
-from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory, take_id_arguments
+from .core import info_keys, parse_options, real_array, reset_trajectory, take_id_arguments, termination_info
 from .layout import (
     ObservationFilters,
     general_error_column,
@@ -26,7 +26,6 @@ from .layout import (
     info_block,
     info_block_args,
     info_block_columns,
-    info_index,
     observation_slices,
     observation_space,
     table_columns,
@@ -36,8 +35,9 @@ from .layout import (
 class NatCoordEnv(gym.Env):
     """A natural-coordinate system of the registry as a Gymnasium environment.
 
-    ``NatCoordEnv(system="cartpole", residual=False, **kwargs)``; the registered classes (e.g.
-    :class:`ctc_gym.envs.CartPoleNatCoordResidualEnv`) fix ``system`` and ``residual`` and carry
+    ``NatCoordEnv(system=name, residual=False, **kwargs)`` (``system`` defaults to
+    :data:`ctc_gym.models.DEFAULT_SYSTEM`); the registered classes (for example
+    :class:`ctc_gym.envs.CraneHoistNatCoordResidualEnv`) fix ``system`` and ``residual`` and carry
     the system's manual. ``help()`` on one of those gives the full manual.
     """
 
@@ -62,7 +62,7 @@ class NatCoordEnv(gym.Env):
         self.obs_slices = observation_slices(opts)
         self._renderer = None
         self._pos_cols = table_columns(opts.nominal)["pos"]
-        width, self._info_keys = info_index(opts)
+        width, self._info_keys = info_keys(opts)
         self._info_args_now: tuple | None = None
         self._steps = opts.steps
         self._err_col = general_error_column(opts, self._info_keys)
@@ -141,13 +141,13 @@ class NatCoordEnv(gym.Env):
         info = self._info()
         info["action_clipped"] = clipped
         if terminated:
-            info["termination_reason"] = TERMINATION_REASONS[code]
+            info.update(termination_info(self.options.system, code))
         if self.render_mode == "human":
             self.render()
         return self._observation(), reward, terminated, truncated, info
 
     def _info(self, reset: bool = False) -> dict[str, Any]:
-        """The info of the current instant (:func:`~ctc_gym.envs.layout.info_fields`)."""
+        """The info of the current instant (:func:`~ctc_gym.envs.core.info_keys`)."""
         sim, opts = self._sim, self.options
         blk = self._info_row
         if reset or self._info_args_now is None:

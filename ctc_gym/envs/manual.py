@@ -100,16 +100,25 @@ def manual(system: System, residual: bool) -> str:
     ]
     track = " + ".join(f"(({q.label} − {q.label}ᵈ) / {_fmt(q.scale)} {q.unit})²" for q in system.outputs)
     out.append(f"- `reward_tracking` = −w_tracking [{opts.reward_weights[0]:g}] · ({track})")
+    term = system.derived_term
     if system.derived:
-        swing = " + ".join(f"(({q.label} − {q.label}ᵃⁿ) / {_fmt(q.scale)} {q.unit})²" for q in system.derived)
+        derived = " + ".join(
+            f"(({q.label} − {q.label}ᵃⁿ) / {_fmt(q.scale)} {q.unit})²" for q in system.derived
+        )
         w = opts.reward_weights[1]
-        out.append(f"- `reward_swing` = −w_swing [{w:g}] · ({swing}), ᵃⁿ the analytical reference")
+        out.append(f"- `{term}` = −w_swing [{w:g}] · ({derived}), ᵃⁿ the analytical reference")
     else:
-        out.append("- `reward_swing` = 0 (the system declares no derived quantity)")
+        out.append(f"- `{term}` = 0 (the system declares no derived quantity)")
     out += [
         f"- `reward_effort` = −w_effort [{opts.reward_weights[2]:g}] · Σ (u_applied / force_scale)²",
         "",
         "The reward is their sum; each term is in `info`. True, not measured, positions are scored.",
+    ]
+    old = {new: o for new, o in system.aliases.items() if new.startswith("reward_")}
+    if old:
+        kept = ", ".join(f"`{o}` (= `{n}`)" for n, o in old.items())
+        out.append(f"`info` also keeps the old name(s) {kept}: aliases, not terms of the sum.")
+    out += [
         "",
         "## Starting State",
         "",
@@ -123,9 +132,15 @@ def manual(system: System, residual: bool) -> str:
         "a `TimeLimit` wrapper.",
         '- Termination, with `info["termination_reason"]`: `"non_finite_state"`; '
         '`"constraint_violated"` when a constraint residual exceeds `max_constraint_residual` '
-        f'({opts.max_constraint_residual:g}); `"payload_off_path"` when an output is more than '
+        f'({opts.max_constraint_residual:g}); `"output_off_path"` when an output is more than '
         f'`max_tracking_error` ({opts.max_tracking_error:g}) off its path; `"observation_out_of_bounds"` '
         "when an entry would leave ±1e6 (it is clipped to the bound). Observations are never NaN.",
+    ]
+    reasons = {new: o for new, o in system.aliases.items() if new in core.TERMINATION_REASONS.values()}
+    if reasons:
+        kept = "; ".join(f'`"{o}"` for `"{n}"`' for n, o in reasons.items())
+        out.append(f'  The old name is also reported, as `info["{core.LEGACY_REASON_KEY}"]`: {kept}.')
+    out += [
         "",
         "## Info",
         "",
@@ -133,10 +148,17 @@ def manual(system: System, residual: bool) -> str:
         "|---|---|---|---|",
     ]
     for f in info_fields(opts):
-        out.append(f"| `{f.name}` | {f.size} | {', '.join(sorted(set(f.units)))} | {f.meaning} |")
+        name = system.derived_term if f.name == core.LAYOUT_DERIVED_TERM else f.name
+        out.append(f"| `{name}` | {f.size} | {', '.join(sorted(set(f.units)))} | {f.meaning} |")
+        for new, o in system.aliases.items():
+            if new == name:
+                out.append(f"| `{o}` | {f.size} | {', '.join(sorted(set(f.units)))} | alias of `{new}` |")
     for key, kind, meaning in INFO_FLAGS:
         if residual or not key.startswith("newton"):
             out.append(f"| `{key}` | {kind} | | {meaning} |")
+    if reasons:
+        key = core.LEGACY_REASON_KEY
+        out.append(f"| `{key}` | str | | the old name of `termination_reason` (only then) |")
     params = ", ".join(f"{p}: {d:g} {u}".rstrip() for p, d, u in _defaults(system))
     gains = m.default_gains
     out += [
@@ -209,6 +231,15 @@ def manual(system: System, residual: bool) -> str:
         ]
     else:
         out.append("- v1: initial version (float32 actions).")
+    renamed = (
+        "- After ctc-gym 0.2.0 (names only; dynamics, observations and rewards unchanged): the "
+        f'tracking termination is `"output_off_path"` and the derived quantities\' reward term '
+        f"`{system.derived_term}` (`reward_` and the names of the system's derived quantities)."
+    )
+    if system.aliases:
+        kept = ", ".join(f"`{o}` for `{n}`" for n, o in system.aliases.items())
+        renamed += f" These ids keep the old names in `info` as aliases: {kept} (see Rewards, Episode End)."
+    out.append(renamed)
     out += [f"- {line}" for line in system.history]
     if residual:
         out += ["", f"The plain environment without the controller is `{plain_id}`."]

@@ -15,7 +15,7 @@ from numba import njit
 from .._validation import bounded_int
 from ..models.base import System
 from .batch import SimBatch
-from .core import TERMINATION_REASONS, parse_options, real_array, reset_trajectory, take_id_arguments
+from .core import info_keys, parse_options, real_array, reset_trajectory, take_id_arguments, termination_info
 from .layout import (
     ObservationFilters,
     general_error_column,
@@ -23,7 +23,6 @@ from .layout import (
     info_block,
     info_block_args,
     info_block_columns,
-    info_index,
     observation_slices,
     observation_space,
     table_columns,
@@ -77,9 +76,9 @@ MAX_NUM_ENVS = 65_536
 
 
 class NatCoordVectorEnv(VectorEnv):
-    """``num_envs`` copies of a registered system's environment (``system``, default the
-    cart-pole; ``residual=False`` the plain env, ``True`` the residual env), as one
-    :class:`gymnasium.vector.VectorEnv`.
+    """``num_envs`` copies of a registered system's environment (``system``, default
+    :data:`ctc_gym.models.DEFAULT_SYSTEM`; ``residual=False`` the plain env, ``True`` the
+    residual env), as one :class:`gymnasium.vector.VectorEnv`.
 
     Same arguments as the single env, plus ``num_envs`` and ``max_episode_steps`` (default:
     duration / h). Autoreset mode NEXT_STEP (as Gymnasium's own vector envs): the step after an
@@ -136,7 +135,7 @@ class NatCoordVectorEnv(VectorEnv):
         self._all_true = np.ones(self.num_envs, dtype=bool)
         self._all_true.setflags(write=False)
         self._clipped = np.zeros(self.num_envs, dtype=bool)
-        self._info_rows, self._info_keys = info_index(opts)
+        self._info_rows, self._info_keys = info_keys(opts)
         self._masks: dict[tuple[bool, bool], dict[str, np.ndarray]] = {}
         self._info_columns = info_block_columns(opts)
         self._err_col = general_error_column(opts, self._info_keys)
@@ -263,12 +262,14 @@ class NatCoordVectorEnv(VectorEnv):
             info["newton_converged"] = sim.stats[:, 3] > 0
         if not reset:
             info["action_clipped"] = self._clipped
-            if terminated.any():
-                reasons = np.full(B, None, dtype=object)
+            if terminated.any():  # termination_reason (and an old name the system keeps)
+                columns: dict[str, np.ndarray] = {}
                 for i in np.flatnonzero(terminated):
-                    reasons[i] = TERMINATION_REASONS[int(sim.term[i])]
-                info["termination_reason"] = reasons
-                info["_termination_reason"] = terminated.copy()
+                    for key, value in termination_info(self.options.system, int(sim.term[i])).items():
+                        columns.setdefault(key, np.full(B, None, dtype=object))[i] = value
+                for key, col in columns.items():
+                    info[key] = col
+                    info[f"_{key}"] = np.array([v is not None for v in col])
         fresh = self._all_true if reset else self._autoreset_now
         if self.options.randomize_plant is not None and fresh.any():
             # the draws of the sub-envs that started an episode (at reset, or autoreset now)

@@ -922,6 +922,10 @@ SYSTEM = register(
         ),
         figure="Fig. 1(d)",
         cases=("acroboter",),
+        history=(
+            "The old names of ctc-gym 0.2.0 and before (no aliases kept): the reward term was "
+            '`reward_swing`, the tracking termination `"payload_off_path"`.',
+        ),
         scene=_scene,
         param_units=("kg", "kg", "kg", "kg", "kg m^2", "m", "m", "m", "kg", "kg", "m/s^2"),
     )

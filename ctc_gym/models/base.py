@@ -369,6 +369,14 @@ class System:
         servo_level: how the general controller imposes them (``"position"`` or
             ``"velocity+acceleration"``, see :mod:`ctc_gym.servo`).
         environments: whether the system has Gymnasium environments (default True).
+        score: the name of the system's headline metric (:mod:`ctc_gym.scoring`), e.g.
+            ``"rms_x2_error_mm"``; "" (default): the RMS of the output-error vector with each
+            output divided by its tracking scale, ``rms_scaled_output_error``.
+        aliases: names the system's existing users may depend on, kept beside the current ones:
+            current name → old name, for an ``info`` key (e.g. ``{"reward_theta": "reward_angle"}``:
+            ``info`` also holds the value under the old key) or a termination reason (the old
+            reason is then also reported, as ``info["legacy_termination_reason"]``). An alias is
+            not a new quantity: the reward terms that sum to the reward are the current ones.
     """
 
     name: str
@@ -388,6 +396,8 @@ class System:
     servo: Any = None
     servo_level: str = "velocity+acceleration"
     environments: bool = True
+    score: str = ""
+    aliases: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         m = self.model
@@ -407,6 +417,14 @@ class System:
             raise ValueError(f"{self.name}: friction sets unknown parameter(s) {sorted(unknown)}")
         if not all(q.scale > 0 for q in self.outputs + self.derived):
             raise ValueError(f"{self.name}: every scale must be > 0")
+        if not all(isinstance(k, str) and isinstance(v, str) for k, v in self.aliases.items()):
+            raise ValueError(f"{self.name}: aliases must map names to names")
+
+    @property
+    def derived_term(self) -> str:
+        """The ``info`` key of the reward term of the derived quantities: ``reward_`` and their
+        names (e.g. ``reward_theta``; ``reward_derived`` for a system that declares none)."""
+        return "reward_" + ("_".join(q.name for q in self.derived) or "derived")
 
     def env_name(self, residual: bool) -> str:
         """The id without version: ``CartPoleNatCoord`` or ``CartPoleNatCoordResidual``."""

@@ -483,5 +483,9 @@ SYSTEM = register(
         versions=("v0", "v1"),
         scene=_scene,
         param_units=("kg", "kg", "m", "m/s^2", "N s/m", "N", "m/s"),
+        # the paper's score: the payload's error in mm (its results and the shipped agents use it)
+        score="rms_x2_error_mm",
+        # the names of ctc-gym 0.2.0 and before, kept for the v0/v1 ids' users
+        aliases={"reward_psi": "reward_swing", "output_off_path": "payload_off_path"},
     )
 )

@@ -367,6 +367,10 @@ SYSTEM = register(
         figure="Fig. 1(c), with a hoist",
         cases=("crane_hoist",),
         versions=("v0", "v1"),
+        history=(
+            "The old names of ctc-gym 0.2.0 and before (no aliases kept): the reward term was "
+            '`reward_swing`, the tracking termination `"payload_off_path"`.',
+        ),
         scene=_scene,
         param_units=("kg", "kg", "kg", "m/s^2", "N s/m", "N", "m/s"),
     )

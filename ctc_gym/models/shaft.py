@@ -655,6 +655,10 @@ SYSTEM = register(
         ),
         figure="Fig. 1(b)",
         cases=("shaft", "shaft_saturated"),
+        history=(
+            "The old names of ctc-gym 0.2.0 and before (no aliases kept): the reward term was "
+            '`reward_swing`, the tracking termination `"payload_off_path"`.',
+        ),
         scene=_scene,
         param_units=("kg m^2", "kg m^2", "N m/rad", "N m s/rad", "m"),
         servo=_servo(),

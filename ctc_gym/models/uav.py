@@ -462,6 +462,10 @@ SYSTEM = register(
         ),
         derived=(Quantity("theta", "rad", 0.05, "θ", "pitch of the arm", (-math.pi, math.pi)),),
         figure="Fig. 1(a)",
+        history=(
+            "The old names of ctc-gym 0.2.0 and before (no aliases kept): the reward term was "
+            '`reward_swing`, the tracking termination `"payload_off_path"`.',
+        ),
         scene=_scene,
         param_units=("kg", "kg m^2", "m", "m/s^2"),
     )
