@@ -2,7 +2,8 @@
 2021, "Deep RL at the edge of the statistical precipice"), computed with ``rliable``.
 
 Per scenario × algorithm × hyper-parameter variant: the interquartile mean (IQM, the 25 %
-trimmed mean) of the primary score across training seeds with a 95 % stratified-bootstrap
+trimmed mean) of the headline score (``ctc_gym.scoring.score_name`` of the scenario's system)
+across training seeds with a 95 % stratified-bootstrap
 confidence interval, plus performance profiles (the fraction of runs whose score is at most τ:
 our scores are errors, lower is better). Across scenarios: the same statistics on the score
 normalised by the paper's controller on the same held-out episodes (agent / ctc, < 1 = better
@@ -22,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from ctc_gym._io import atomic_path
-from ctc_gym.scoring import PRIMARY
+from ctc_gym.models import DEFAULT_SYSTEM
+from ctc_gym.scoring import metric_unit, score_name
 
 #: Bootstrap replications of the IQM's confidence interval and of the performance profiles.
 IQM_REPS = 20_000
@@ -104,6 +106,12 @@ def _check_scores(scores: dict[str, np.ndarray]) -> None:
             raise ValueError(f"scores[{key!r}]: all scores must be finite")
 
 
+def trial_score(trial: dict[str, Any]) -> str:
+    """The name of a trial's headline metric: its ``score`` (the held-out evaluation's), or, in a
+    record written before trials named it, the default system's headline."""
+    return trial.get("score") or score_name(DEFAULT_SYSTEM)
+
+
 def group_label(row: dict[str, Any]) -> str:
     return row["algo"] + (f" [{row['variant']}]" if row.get("variant") else "")
 
@@ -116,14 +124,16 @@ def summarize_trials(
     Args:
         trials: records with ``scenario``, ``algo``, ``variant`` (hyper-parameter label, "" if
             none), ``seed``, ``metrics`` (held-out metric means, the names of
-            ``baselines.evaluate``) and ``best_validation_score``.
-        reference: scenario → the paper controller's primary score on the same held-out episodes.
+            ``baselines.evaluate``), ``score`` (the name of the headline metric among them; see
+            :func:`trial_score`) and ``best_validation_score``.
+        reference: scenario → the paper controller's headline score on the same held-out episodes.
 
     Returns:
         ``{"metric", "rows": [...], "normalized": [...]}``; each row one scenario × algorithm ×
-        variant with its seeds, scores, IQM, CI, median, mean, the controller's score and the
-        seed that validation selects (``selected_seed``: lowest ``best_validation_score``; the
-        held-out score never chooses).
+        variant with its metric and unit, seeds, scores, IQM, CI, median, mean, the controller's
+        score and the seed that validation selects (``selected_seed``: lowest
+        ``best_validation_score``; the held-out score never chooses). ``metric``: the rows'
+        metric, or ``"per scenario"`` when the scenarios' systems score differently.
     """
     groups: dict[tuple[str, str, str], list[dict[str, Any]]] = {}
     for t in trials:
@@ -131,7 +141,11 @@ def summarize_trials(
     rows = []
     for (scen, algo, variant), ts in groups.items():
         ts = sorted(ts, key=lambda t: t["seed"])
-        sc = np.array([t["metrics"][PRIMARY] for t in ts])
+        names = {trial_score(t) for t in ts}
+        if len(names) != 1:
+            raise ValueError(f"{scen}: the trials are scored by different metrics {sorted(names)}")
+        (metric,) = names
+        sc = np.array([t["metrics"][metric] for t in ts])
         est = iqm_with_ci({"x": sc[:, None]}, reps=reps, seed=seed)["x"]
         # the lowest validation score; a trial that never validated (None) comes last
         pick = min(
@@ -143,6 +157,8 @@ def summarize_trials(
                 "scenario": scen,
                 "algo": algo,
                 "variant": variant,
+                "metric": metric,
+                "unit": metric_unit(metric),
                 "seeds": [t["seed"] for t in ts],
                 "scores": sc.tolist(),
                 "iqm": est[0],
@@ -154,12 +170,14 @@ def summarize_trials(
                 "max": float(np.max(sc)),
                 "ctc": ref,
                 "selected_seed": pick["seed"],
-                "selected_score": pick["metrics"][PRIMARY],
+                "selected_score": pick["metrics"][metric],
                 "selected_trial": pick.get("name"),
             }
         )
     rows.sort(key=lambda r: (r["scenario"], r["algo"], r["variant"]))
-    return {"metric": PRIMARY, "rows": rows, "normalized": _normalized(rows, reference, reps, seed)}
+    metrics = {r["metric"] for r in rows}
+    metric = metrics.pop() if len(metrics) == 1 else "per scenario"
+    return {"metric": metric, "rows": rows, "normalized": _normalized(rows, reference, reps, seed)}
 
 
 def _normalized(
@@ -197,22 +215,23 @@ def summary_markdown(summary: dict[str, Any], title: str) -> str:
     lines = [
         f"# {title}",
         "",
-        f"Held-out {summary['metric']} (RMS payload error x2 − x2ᵈ, mm; lower is better): interquartile "
-        "mean across training seeds with its 95 % stratified-bootstrap confidence interval "
-        "(rliable). `ctc` is the paper's controller on the same held-out episodes; the selected "
-        "seed is the one with the best *validation* score.",
+        "Held-out headline score of each scenario's system (its metric and unit in the `score` "
+        "column; lower is better): interquartile mean across training seeds with its 95 % "
+        "stratified-bootstrap confidence interval (rliable). `ctc` is the paper's controller on "
+        "the same held-out episodes; the selected seed is the one with the best *validation* score.",
         "",
-        "| scenario | algorithm | seeds | IQM | 95 % CI | median | min – max | ctc "
+        "| scenario | score [unit] | algorithm | seeds | IQM | 95 % CI | median | min – max | ctc "
         "| selected seed (its score) |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "|---|---|---|---|---|---|---|---|---|---|",
     ]
     base = summary.get("baselines") or {}
     done: set[str] = set()
     rows = summary["rows"]
     for i, r in enumerate(rows):
         ctc = f"{r['ctc']:.3g}" if r["ctc"] else "—"
+        score = f"`{r.get('metric', summary['metric'])}` [{r.get('unit', metric_unit(summary['metric']))}]"
         lines.append(
-            f"| {r['scenario']} | {group_label(r)} | {len(r['seeds'])} | {r['iqm']:.3g} | "
+            f"| {r['scenario']} | {score} | {group_label(r)} | {len(r['seeds'])} | {r['iqm']:.3g} | "
             f"[{r['ci_low']:.3g}, {r['ci_high']:.3g}] | {r['median']:.3g} | "
             f"{r['min']:.3g} – {r['max']:.3g} | {ctc} | {r['selected_seed']} ({r['selected_score']:.3g}) |"
         )
@@ -221,12 +240,14 @@ def summary_markdown(summary: dict[str, Any], title: str) -> str:
             done.add(r["scenario"])
             mpc = base.get("mpc", {}).get(r["scenario"])
             if mpc is not None:
-                lines.append(f"| {r['scenario']} | MPC (baseline) | — | {mpc:.3g} | — | — | — | {ctc} | — |")
+                lines.append(
+                    f"| {r['scenario']} | {score} | MPC (baseline) | — | {mpc:.3g} | — | — | — | {ctc} | — |"
+                )
             lim = base.get("limit", {}).get(r["scenario"])
             if lim is not None:
                 val = f"{lim[0]:.3g}" if abs(lim[1] - lim[0]) < 1e-9 else f"{lim[0]:.3g} – {lim[1]:.3g}"
                 label = "physical limit (open-loop optimum)"
-                lines.append(f"| {r['scenario']} | {label} | — | {val} | — | — | — | {ctc} | — |")
+                lines.append(f"| {r['scenario']} | {score} | {label} | — | {val} | — | — | — | {ctc} | — |")
     picks = [r for r in summary["rows"] if r.get("selected_trial")]
     if picks:
         lines += ["", "Ship the selected seed of a row (its folder under DIR/trials/):", "", "```bash"]
@@ -253,8 +274,9 @@ def summary_markdown(summary: dict[str, Any], title: str) -> str:
 
 
 def plot_profiles(summary: dict[str, Any], out: Path, seed: int = 0) -> list[Path]:
-    """performance_profiles.png (one panel per scenario, τ in mm, the controller's score as a
-    dashed line) and, when there are scenarios to pool, performance_profile_normalized.png."""
+    """performance_profiles.png (one panel per scenario, τ in the unit of its headline score, the
+    controller's score as a dashed line) and, when there are scenarios to pool,
+    performance_profile_normalized.png."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -277,7 +299,7 @@ def plot_profiles(summary: dict[str, Any], out: Path, seed: int = 0) -> list[Pat
             taus,
             performance_profile_cis=cis,
             ax=ax,
-            xlabel=r"RMS x2 error $\tau$ [mm]",
+            xlabel=rf"{mine[0].get('metric', summary['metric'])} $\tau$ [{mine[0].get('unit', '')}]",
             ylabel=r"runs with error $\leq \tau$",
         )
         if mine[0]["ctc"]:

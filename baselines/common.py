@@ -14,13 +14,16 @@ import yaml
 
 import ctc_gym  # registers the environments
 from ctc_gym import configs as bundled
+from ctc_gym.models import DEFAULT_SYSTEM, get_system
 from ctc_gym.scoring import EpisodeRecorder
 
 ROOT = Path(__file__).resolve().parents[1]
 SCENARIO_DIR = Path(ctc_gym.__file__).resolve().parent / "configs" / "scenarios"  # bundled with ctc_gym
 MODEL_DIR = ROOT / "baselines" / "models"
-PLAIN_ID = "ctc_gym:CartPoleNatCoord-v1"
-RESIDUAL_ID = "ctc_gym:CartPoleNatCoordResidual-v1"
+#: The plain and the residual -v1 ids of the default system (``ctc_gym.models.DEFAULT_SYSTEM``):
+#: the ids of a policy that acts on every system (:func:`scenario_env_id` picks the scenario's).
+PLAIN_ID = f"ctc_gym:{get_system(DEFAULT_SYSTEM).env_name(False)}-v1"
+RESIDUAL_ID = f"ctc_gym:{get_system(DEFAULT_SYSTEM).env_name(True)}-v1"
 #: Evaluation seeds start here; training and model selection use seeds below it.
 HELD_OUT_SEED = 100_000
 
@@ -33,14 +36,20 @@ def scenario_names() -> list[str]:
     return bundled.scenario_names()
 
 
+def scenario_system(kwargs: dict[str, Any]) -> str:
+    """The registry name of a scenario's system: its ``system`` argument, default
+    ``ctc_gym.models.DEFAULT_SYSTEM``."""
+    return kwargs.get("system", DEFAULT_SYSTEM)
+
+
 def scenario_env_id(policy_env_id: str, kwargs: dict[str, Any]) -> str:
-    """The id a policy acts on in a scenario: the scenario's system (its ``system`` argument,
-    default the cart-pole) in the policy's kind of env (plain or residual), -v1."""
-    from ctc_gym.models.base import get_system, system_of
+    """The id a policy acts on in a scenario: the scenario's system (:func:`scenario_system`)
+    in the policy's kind of env (plain or residual), -v1."""
+    from ctc_gym.models.base import system_of
 
     _, residual = system_of(policy_env_id)
     try:
-        system = get_system(kwargs.get("system", "cartpole"))
+        system = get_system(scenario_system(kwargs))
     except ValueError as exc:
         raise UsageError(f"scenario: {exc}") from None
     return f"ctc_gym:{system.env_name(residual)}-v1"
@@ -49,7 +58,7 @@ def scenario_env_id(policy_env_id: str, kwargs: dict[str, Any]) -> str:
 def acts_on(policy: Any, kwargs: dict[str, Any]) -> bool:
     """Whether ``policy`` applies to the scenario's system (``policy.systems``: None = every)."""
     systems = getattr(policy, "systems", None)
-    return systems is None or kwargs.get("system", "cartpole") in systems
+    return systems is None or scenario_system(kwargs) in systems
 
 
 def load_scenario(name: str) -> dict[str, Any]:
@@ -139,7 +148,7 @@ class AgentPolicy:
                 raise UsageError(f"{extra}: not YAML ({_one_line(exc)})") from None
             if not isinstance(self.env_kwargs, dict):
                 raise UsageError(f"{extra}: must be a mapping of environment arguments")
-        self.systems = (self.env_kwargs.get("system", "cartpole"),)
+        self.systems = (scenario_system(self.env_kwargs),)
         if self.env_kwargs:
             try:
                 gym.make(scenario_env_id(RESIDUAL_ID, self.env_kwargs), **self.env_kwargs).close()
@@ -262,7 +271,7 @@ def shipped_agents() -> list[str]:
 def rollout(env: gym.Env, policy, seed: int) -> EpisodeRecorder:
     """One deterministic episode; returns the recorder (metrics and time series)."""
     opts = env.unwrapped.options
-    rec = EpisodeRecorder(opts.h, opts.plant_model, [q.name for q in opts.system.outputs])
+    rec = EpisodeRecorder(opts.h, opts.plant_model, opts.system)
     obs, info = env.reset(seed=seed)
     rec.start(info)
     if hasattr(policy, "on_reset"):

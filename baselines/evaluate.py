@@ -9,10 +9,12 @@ baselines/lqr.py), ``mpc`` (linear MPC with the path previewed and the force lim
 constraint, see baselines/mpc.py; its solve time per step is reported) and every shipped agent
 in baselines/models/, on held-out seeds
 (S = 100000 upwards: never used in training or model selection). Writes DIR/results.json,
-DIR/results.md (scenario × policy tables of the primary score, RMS x2 error in mm, and of the
-peak force and its largest deviation from the analytical force, in N),
-DIR/<scenario>.png (payload error and force of each policy, first episode, with the analytical
-force) and DIR/summary.png.
+DIR/results.md (scenario × policy tables of each scenario's headline score, in the unit of its
+system's score (``ctc_gym.scoring.score_name``: the cart-pole's RMS x2 error in mm, for example),
+and of the peak force and its largest deviation from the analytical force),
+DIR/<scenario>.png (the first output's error and the first input of each policy, first episode,
+with the analytical input) and DIR/summary.png. Each row of results.json names its headline
+metric under ``score`` and its system under ``system``.
 
 An agent folder is code: loading it unpickles its vecnormalize.pkl and the objects in its model
 zip, which can run anything; evaluate only agents from sources you trust. A damaged agent folder
@@ -32,7 +34,8 @@ import gymnasium as gym
 import numpy as np
 
 from ctc_gym._io import atomic_path, atomic_write_text
-from ctc_gym.scoring import PRIMARY, primary, summarize
+from ctc_gym.models import get_system
+from ctc_gym.scoring import display_unit, metric_unit, primary, score_label, score_name, summarize
 
 from .common import (
     HELD_OUT_SEED,
@@ -43,6 +46,7 @@ from .common import (
     rollout,
     scenario_env_id,
     scenario_names,
+    scenario_system,
     shipped_agents,
 )
 
@@ -57,6 +61,7 @@ def evaluate(
     kwargs = {name: load_scenario(name) for name in scenarios}
     rows: list[dict[str, Any]] = []
     series: dict[str, dict[str, dict[str, np.ndarray]]] = {}
+    systems = {name: scenario_system(kw) for name, kw in kwargs.items()}
     bar = tqdm(total=len(scenarios) * len(built) * episodes, desc="evaluate", unit="ep", disable=not progress)
     for scen in scenarios:
         series[scen] = {}
@@ -85,7 +90,9 @@ def evaluate(
                 "episodes": episodes,
                 "seed": seed,
                 "metrics": summarize(eps),
-                "episode_scores": [primary(e) for e in eps],
+                "system": systems[scen],
+                "score": score_name(systems[scen]),
+                "episode_scores": [primary(e, systems[scen]) for e in eps],
             }
             times = getattr(actor, "solve_times", None)
             if times:  # an optimising baseline: its cost per control step
@@ -99,7 +106,7 @@ def evaluate(
     atomic_write_text(out / "results.json", json.dumps(rows, indent=2) + "\n")
     atomic_write_text(out / "results.md", results_table(rows))
     for scen in scenarios:
-        _plot_scenario(scen, series[scen], out / f"{scen}.png")
+        _plot_scenario(scen, series[scen], out / f"{scen}.png", systems[scen])
     _plot_summary(rows, out / "summary.png")
     return rows
 
@@ -108,23 +115,32 @@ def _label(spec: str) -> str:
     return spec if spec in ("zero", "ctc", "lqr", "mpc") else Path(spec).name.replace(".zip", "")
 
 
+def _score_labels(rows: list[dict[str, Any]]) -> dict[str, str]:
+    """Scenario → how its headline score is written (metric and unit), from the rows' systems."""
+    out = {}
+    for r in rows:
+        label = score_label(r["system"]) if score_name(r["system"]) == r["score"] else r["score"]
+        out.setdefault(r["scenario"], f"{label} (`{r['score']}`)")
+    return out
+
+
 def results_table(rows: list[dict[str, Any]]) -> str:
-    """Markdown table scenario × policy of the primary score (mean ± std over episodes)."""
+    """Markdown table scenario × policy of each scenario's headline score (mean ± std over
+    episodes), the score's metric and unit in its own column."""
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     policies = list(dict.fromkeys(r["policy"] for r in rows))
-    cell = {(r["scenario"], r["policy"]): primary(r["metrics"]) for r in rows}
-    what = "RMS payload error x2 − x2ᵈ [mm]"
-    if any(PRIMARY not in r["metrics"] for r in rows):
-        what = "RMS tracking error [mm] (x2 − x2ᵈ; the norm of the output errors for a system without x2)"
+    cell = {(r["scenario"], r["policy"]): r["metrics"][r["score"]] for r in rows}
+    labels = _score_labels(rows)
     lines = [
-        f"{what} (mean ± std over {rows[0]['episodes']} held-out "
-        f"episodes from seed {rows[0]['seed']}; lower is better)",
+        f"Headline score of each scenario's system (mean ± std over {rows[0]['episodes']} held-out "
+        f"episodes from seed {rows[0]['seed']}; lower is better); `[1]`: the output errors over "
+        "their tracking scales",
         "",
-        "| scenario | " + " | ".join(policies) + " |",
-        "|---" * (len(policies) + 1) + "|",
+        "| scenario | score [unit] | " + " | ".join(policies) + " |",
+        "|---" * (len(policies) + 2) + "|",
     ]
     for s in scenarios:
-        vals = []
+        vals = [labels[s]]
         best = min(cell[(s, p)]["mean"] for p in policies if (s, p) in cell)
         for p in policies:
             m = cell.get((s, p))
@@ -209,13 +225,14 @@ def relative_table(rows: list[dict[str, Any]], reps: int = 5000) -> str:
 def force_table(rows: list[dict[str, Any]]) -> str:
     """Markdown table scenario × policy of the peak applied force and its largest deviation from
     the analytical force, each the worst over episodes: a force spike shows here even where the
-    RMS payload error looks fine."""
+    RMS output error looks fine."""
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     policies = list(dict.fromkeys(r["policy"] for r in rows))
     cell = {(r["scenario"], r["policy"]): r["metrics"] for r in rows}
     lines = [
-        "Peak force max |F_applied| / largest deviation max |F_applied − F_ref| [N] (worst of the "
-        "episodes; F_ref is the analytical force of the simulated plant)",
+        "Peak input max |F_applied| / largest deviation max |F_applied − F_ref| (worst of the "
+        "episodes; F_ref is the analytical input of the simulated plant; norms over the inputs, in "
+        "their units: N, or N m for a torque)",
         "",
         "| scenario | " + " | ".join(policies) + " |",
         "|---" * (len(policies) + 1) + "|",
@@ -232,31 +249,37 @@ def force_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _plot_scenario(scen: str, series: dict[str, dict[str, np.ndarray]], path: Path) -> None:
+def _plot_scenario(scen: str, series: dict[str, dict[str, np.ndarray]], path: Path, system: str) -> None:
+    """The first output's error and the first input of each policy over the first episode."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
+    sys_ = get_system(system)
+    out = sys_.outputs[0]
+    unit, factor = display_unit(out.unit)
+    model = sys_.model
+    u0 = model.input_names[0]
+    fig, (ax_err, ax_in) = plt.subplots(2, 1, figsize=(10, 6), sharex=True)
     for i, (label, s) in enumerate(series.items()):
-        ax1.plot(s["t"], 1e3 * s["x2_error"], color=f"C{i}", lw=1.2, label=label)
-        ax2.plot(s["t"], s["force"], color=f"C{i}", lw=1.0, label=f"{label}: F applied")
+        ax_err.plot(s["t"], factor * s["output_error"], color=f"C{i}", lw=1.2, label=label)
+        ax_in.plot(s["t"], s["force"], color=f"C{i}", lw=1.0, label=f"{label}: {u0} applied")
     first = next(iter(series.values()))
-    ax2.plot(first["t"], first["force_ref"], "k--", lw=1.4, label="F1an (analytical)")
-    scaled = [s for label, s in series.items() if label != "zero"]  # "zero" drifts off by ~1 m
+    ax_in.plot(first["t"], first["force_ref"], "k--", lw=1.4, label=f"{u0} (analytical)")
+    scaled = [s for label, s in series.items() if label != "zero"]  # "zero" drifts far off
     if scaled:
-        err = np.concatenate([1e3 * s["x2_error"] for s in scaled])
+        err = np.concatenate([factor * s["output_error"] for s in scaled])
         pad = 0.1 * (err.max() - err.min()) + 1e-6
-        ax1.set_ylim(err.min() - pad, err.max() + pad)
-    ax1.set_ylabel("x2 − x2d [mm]")
-    ax2.set_ylabel("force [N]")
-    ax2.set_xlabel("t [s]")
-    ax1.set_title(
-        f"scenario {scen}: payload error and force (first held-out episode; "
+        ax_err.set_ylim(err.min() - pad, err.max() + pad)
+    ax_err.set_ylabel(f"{out.label} − {out.label}d [{unit}]")
+    ax_in.set_ylabel(f"{u0} [{model.input_units[0]}]")
+    ax_in.set_xlabel("t [s]")
+    ax_err.set_title(
+        f"scenario {scen}: {out.meaning or out.label} error and input (first held-out episode; "
         "the error axis is scaled to the policies other than 'zero')"
     )
-    for ax in (ax1, ax2):
+    for ax in (ax_err, ax_in):
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8, ncol=2)
     fig.tight_layout()
@@ -273,7 +296,8 @@ def _plot_summary(rows: list[dict[str, Any]], path: Path) -> None:
 
     scenarios = list(dict.fromkeys(r["scenario"] for r in rows))
     policies = list(dict.fromkeys(r["policy"] for r in rows))
-    cell = {(r["scenario"], r["policy"]): primary(r["metrics"]) for r in rows}
+    cell = {(r["scenario"], r["policy"]): r["metrics"][r["score"]] for r in rows}
+    units = {r["scenario"]: metric_unit(r["score"]) for r in rows}
     fig, ax = plt.subplots(figsize=(max(8, 1.2 * len(scenarios)), 4.5))
     width = 0.8 / len(policies)
     x = np.arange(len(scenarios))
@@ -282,9 +306,9 @@ def _plot_summary(rows: list[dict[str, Any]], path: Path) -> None:
         stds = [cell.get((s, p), {"std": 0.0})["std"] for s in scenarios]
         ax.bar(x + (j - (len(policies) - 1) / 2) * width, means, width, yerr=stds, label=p)
     ax.set_yscale("log")
-    ax.set_xticks(x, scenarios, rotation=20)
-    ax.set_ylabel("RMS x2 − x2d [mm] (log)")
-    ax.set_title("primary score by scenario and policy (lower is better)")
+    ax.set_xticks(x, [f"{s} [{units[s]}]" for s in scenarios], rotation=20)
+    ax.set_ylabel("headline score, in each scenario's unit (log)")
+    ax.set_title("headline score by scenario and policy (lower is better)")
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=8)
     fig.tight_layout()

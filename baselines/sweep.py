@@ -391,6 +391,7 @@ def run_trial(config: dict[str, Any]) -> None:
         "train_seconds": train_s,
         f"best_validation_{PRIMARY}": read_best(run_dir / "eval.csv"),
         "held_out": {name: m["mean"] for name, m in rows[0]["metrics"].items()},  # evaluate's names
+        "score": rows[0]["score"],  # the name of the headline metric among them
         "code": str(Path(ctc_gym.__file__).resolve().parents[1]),  # where the worker got the project
     }
     atomic_write_text(run_dir / "final.json", json.dumps(final) + "\n")
@@ -551,6 +552,7 @@ def collect(spec: dict[str, Any], grid, out: Path) -> tuple[list[dict[str, Any]]
                 "trial_seconds": m.get("time_total_s"),
                 "best_validation_score": _finite_or_none(m.get(f"best_validation_{PRIMARY}")),
                 "metrics": dict(m["held_out"]),
+                "score": m.get("score"),
                 "model": str(dest),
                 "code": m.get("code"),
             }
@@ -574,7 +576,7 @@ def reference_scores(spec: dict[str, Any], out: Path) -> dict[str, float]:
     if cached.get("evaluation") != ev or set(cached.get("scores", {})) != set(spec["scenarios"]):
         with tempfile.TemporaryDirectory() as tmp:
             rows = evaluate(spec["scenarios"], ["ctc"], ev["episodes"], ev["seed"], Path(tmp), progress=False)
-        cached = {"evaluation": ev, "scores": {r["scenario"]: r["metrics"][PRIMARY]["mean"] for r in rows}}
+        cached = {"evaluation": ev, "scores": {r["scenario"]: r["metrics"][r["score"]]["mean"] for r in rows}}
         atomic_write_text(path, json.dumps(cached, indent=2) + "\n")
     return cached["scores"]
 
@@ -599,7 +601,7 @@ def baseline_scores(spec: dict[str, Any], out: Path) -> dict[str, dict[str, Any]
     if mpc_scen:
         with tempfile.TemporaryDirectory() as tmp:
             rows = evaluate(mpc_scen, ["mpc"], ev["episodes"], ev["seed"], Path(tmp), progress=False)
-        scores["mpc"] = {r["scenario"]: r["metrics"][PRIMARY]["mean"] for r in rows}
+        scores["mpc"] = {r["scenario"]: r["metrics"][r["score"]]["mean"] for r in rows}
     for scen in spec["scenarios"]:
         kw = load_scenario(scen)
         fixed = not (kw.get("randomize_trajectory") or kw.get("randomize_plant"))

@@ -4,14 +4,16 @@
                                        --seed S --out DIR [--resume] [--hp YAML] [--env-kwargs YAML]
 
 Hyper-parameters: configs/train/<algo>.yaml, an RL Baselines3 Zoo hyper-parameter file (the
-block of ``CartPoleNatCoordResidual-v1``, then ``ctc_gym``: this script's validation and checkpoint
+block of ``ZOO_ENV_ID``, the residual id of ``ctc_gym.models.DEFAULT_SYSTEM`` (for example
+``CartPoleNatCoordResidual-v1``), then ``ctc_gym``: this script's validation and checkpoint
 cadence, then ``ctc_gym.scenarios.<scenario>``, then ``--hp``; ``--env-kwargs`` last).
 ``--timesteps`` defaults to the file's ``n_timesteps``. Every value is checked before anything is
 written: a bad one is a one-line error naming it, exit code 2.
 
 The run folder DIR holds config.yml (the resolved hyper-parameters), args.yml, command.txt,
 env_kwargs.yml, algo.txt, progress.csv (SB3's log; a resumed run appends to it), eval.csv and
-learning_curve.png (the primary score on validation seeds during training), checkpoints/ and, best
+learning_curve.png (the headline score of the scenario's system, ``ctc_gym.scoring.score_name``,
+on validation seeds during training), checkpoints/ and, best
 by validation score, best_model.zip with its vecnormalize.pkl and best.yml (the SHA-256 of the
 pair, written before the pair: ``baselines.evaluate`` refuses a pair that does not match it).
 ``--resume`` continues from the newest loadable checkpoint to the same total number of timesteps
@@ -20,7 +22,8 @@ checkpoint and exits with code 130; ``--resume`` continues from it. Seeds: train
 seed S uses 1000·S + i; validation episodes use 90000 + j; the held-out test seeds of
 ``baselines.evaluate`` (100000 +) are never touched.
 
-The same files train in RL Baselines3 Zoo (its own loop, its own evaluation by reward):
+The same files train in RL Baselines3 Zoo (its own loop, its own evaluation by reward), for
+example on the default system:
 
     python -m rl_zoo3.train --algo ppo --env CartPoleNatCoordResidual-v1 --gym-packages ctc_gym \\
         --conf-file configs/train/ppo.yaml -f logs
@@ -54,7 +57,8 @@ import numpy as np
 import yaml
 
 from ctc_gym._io import atomic_path, atomic_write_text
-from ctc_gym.scoring import PRIMARY
+from ctc_gym.models import DEFAULT_SCENARIO
+from ctc_gym.scoring import score_name
 
 from .common import (
     PAIR_FILE,
@@ -68,6 +72,7 @@ from .common import (
     rollout,
     scenario_env_id,
     scenario_names,
+    scenario_system,
 )
 
 ALGOS = ("ppo", "sac", "td3")
@@ -526,9 +531,16 @@ class _Trainer:
         )
 
     @property
+    def score_metric(self) -> str:
+        """The headline metric of the training scenario's system (validation uses it on every
+        validation scenario: they are on that system)."""
+        return score_name(scenario_system(self.env_kwargs))
+
+    @property
     def score_name(self) -> str:
-        """What the validation score is: the primary metric or its ratio to the controller's."""
-        return PRIMARY if self.hp.get("validation", "absolute") == "absolute" else f"{PRIMARY} / ctc's"
+        """What the validation score is: the headline metric or its ratio to the controller's."""
+        metric = self.score_metric
+        return metric if self.hp.get("validation", "absolute") == "absolute" else f"{metric} / ctc's"
 
     def _validation_sets(self) -> dict[str, tuple[dict[str, Any], int]]:
         """The validation episodes: scenario name -> (its gymnasium.make kwargs with this run's
@@ -551,15 +563,16 @@ class _Trainer:
                 return a, state
 
         kind = self.hp.get("validation", "absolute")
+        metric = self.score_metric
         parts: dict[str, float] = {}
         for name, (kwargs, n) in self.validation_sets.items():
             env = gym.make(scenario_env_id(RESIDUAL_ID, kwargs), **kwargs)
             seeds = [VALIDATION_SEED + j for j in range(n)]
-            scores = [rollout(env, _P(), s).metrics()[PRIMARY] for s in seeds]
+            scores = [rollout(env, _P(), s).metrics()[metric] for s in seeds]
             if kind != "absolute":
                 if name not in self._ctc_scores:  # the controller on the same episodes, once
                     self._ctc_scores[name] = [
-                        rollout(env, ReferenceControllerPolicy(), s).metrics()[PRIMARY] for s in seeds
+                        rollout(env, ReferenceControllerPolicy(), s).metrics()[metric] for s in seeds
                     ]
                 scores = [e / max(c, 1e-12) for e, c in zip(scores, self._ctc_scores[name])]
             env.close()
@@ -701,7 +714,7 @@ class _Trainer:
                     if score < self.best:
                         self.best = score
                         save_best(self.model, vecnorm, out, n)
-                    plot_learning_curve(eval_csv, out / "learning_curve.png", args)
+                    plot_learning_curve(eval_csv, out / "learning_curve.png", args, trainer.score_name)
                 if n >= self.next_ckpt:
                     self.next_ckpt += ckpt_freq
                     save_checkpoint(self.model, vecnorm, ckpt_dir, n)
@@ -850,7 +863,8 @@ def append_eval(eval_csv: Path, steps: int, score: float, parts: dict[str, float
     atomic_write_text(eval_csv, text)
 
 
-def plot_learning_curve(eval_csv: Path, path: Path, args: argparse.Namespace) -> None:
+def plot_learning_curve(eval_csv: Path, path: Path, args: argparse.Namespace, score: str = "score") -> None:
+    """learning_curve.png: the validation ``score`` (its name on the axis) over timesteps."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -865,7 +879,7 @@ def plot_learning_curve(eval_csv: Path, path: Path, args: argparse.Namespace) ->
     fig, ax = plt.subplots(figsize=(7, 4))
     ax.plot(x, y, "o-")
     ax.set_xlabel("timesteps")
-    ax.set_ylabel(f"validation {PRIMARY}")
+    ax.set_ylabel(f"validation {score}")
     ax.set_yscale("log")
     ax.set_title(f"{args.algo} on {args.scenario}, seed {args.seed}")
     ax.grid(alpha=0.3)
@@ -901,7 +915,9 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     parser.add_argument("--algo", choices=ALGOS, default="ppo")
-    parser.add_argument("--scenario", default="paper_saturated")
+    parser.add_argument(
+        "--scenario", default=DEFAULT_SCENARIO, help=f"a bundled scenario (default {DEFAULT_SCENARIO})"
+    )
     parser.add_argument(
         "--timesteps", type=int, default=None, help="total timesteps (default: n_timesteps of the config)"
     )

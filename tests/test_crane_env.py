@@ -135,3 +135,21 @@ def test_scoring_is_model_generic():
     for key in ("rms_x1_error_mm", "rms_l_error_mm", "rms_theta_error_mrad", "rms_force_error_N"):
         assert np.isfinite(m[key])
     assert m["max_force_error_N"] < 0.05 and m["steps"] == 1500
+    # the headline: the output-error norm over the tracking scales (both 0.01 m = 10 mm)
+    assert m["rms_scaled_output_error"] == pytest.approx(m["rms_output_error_mm"] / 10.0, rel=1e-12)
+
+
+def test_names_come_from_the_declaration():
+    """The crane's derived quantity is θ: its reward term is reward_theta, and it keeps none of
+    the cart-pole's old names."""
+    env = gym.make(IDS[0], trajectory=SHORT["trajectory"])
+    env.reset(seed=0)
+    for _ in range(400):
+        _, r, te, tr, info = env.step(np.array([1.0, 0.0]))
+        terms = sorted(k for k in info if k.startswith("reward_"))
+        assert terms == ["reward_effort", "reward_theta", "reward_tracking"]
+        assert r == pytest.approx(sum(info[k] for k in terms), rel=1e-12, abs=1e-15)
+        if te or tr:
+            break
+    assert te and info["termination_reason"] == "output_off_path"
+    assert "legacy_termination_reason" not in info
