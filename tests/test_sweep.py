@@ -194,7 +194,8 @@ def test_summary_lists_mpc_and_the_physical_limit_as_rows_of_their_scenario():
     summ["baselines"] = {"mpc": {"a": 3.25}, "limit": {"a": [1.5, 2.5], "b": [0.75, 0.75]}}
     lines = summary_markdown(summ, "t").splitlines()
     rows = [ln for ln in lines if ln.startswith("| a |") or ln.startswith("| b |")]
-    assert [r.split(" | ")[1] for r in rows] == [
+    assert {r.split(" | ")[1] for r in rows} == {f"`{PRIMARY}` [mm]"}  # the metric and its unit
+    assert [r.split(" | ")[2] for r in rows] == [
         "ppo",
         "MPC (baseline)",
         "physical limit (open-loop optimum)",
@@ -202,6 +203,41 @@ def test_summary_lists_mpc_and_the_physical_limit_as_rows_of_their_scenario():
         "physical limit (open-loop optimum)",
     ]
     assert "| 3.25 |" in rows[1] and "| 1.5 – 2.5 |" in rows[2] and "| 0.75 |" in rows[4]
+
+
+def test_summary_scores_each_scenario_by_its_own_metric():
+    """Trials record their headline metric (``score``): one per system, each row with its unit."""
+    pytest.importorskip("rliable")
+    from baselines.aggregate import summary_markdown
+
+    trials = [
+        {
+            "scenario": "cart",
+            "algo": "ppo",
+            "seed": k,
+            "metrics": {PRIMARY: v, "other": 0.0},
+            "score": PRIMARY,
+        }
+        for k, v in enumerate((1.0, 2.0))
+    ] + [
+        {
+            "scenario": "rotor",
+            "algo": "ppo",
+            "seed": k,
+            "metrics": {PRIMARY: 9.0, "rms_scaled_output_error": v},
+        }
+        | {"score": "rms_scaled_output_error"}
+        for k, v in enumerate((0.25, 0.5))
+    ]
+    summ = summarize_trials(trials, {"cart": 4.0, "rotor": 1.0}, reps=200)
+    assert summ["metric"] == "per scenario"
+    cart, rotor = summ["rows"]
+    assert (cart["metric"], cart["unit"], cart["scores"]) == (PRIMARY, "mm", [1.0, 2.0])
+    assert (rotor["metric"], rotor["unit"], rotor["scores"]) == ("rms_scaled_output_error", "1", [0.25, 0.5])
+    text = summary_markdown(summ, "t")
+    assert "| rotor | `rms_scaled_output_error` [1] | ppo |" in text
+    with pytest.raises(ValueError, match="different metrics"):
+        summarize_trials([trials[0], dict(trials[1], score="rms_scaled_output_error")], {}, reps=200)
 
 
 # ---------------------------------------------------------------------------------- real sweeps
