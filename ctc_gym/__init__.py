@@ -35,7 +35,7 @@ def register_system(system):
                     id=env_id,
                     entry_point=f"ctc_gym.envs.env:{name}Env",
                     vector_entry_point=f"ctc_gym.envs.vector:{name}VectorEnv",
-                    # the version fixes the action dtype (ctc_gym.envs.core.take_id_arguments)
+                    # the version fixes the action dtype (ctc_gym.envs.options.take_id_arguments)
                     kwargs={"_version": version},
                 )
     return ids

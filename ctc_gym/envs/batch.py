@@ -16,15 +16,9 @@ from ..plant import workspace_shapes as plant_ws_shapes
 from ..trajectory import ArctanTrajectory
 from . import _kernels as K  # noqa: N812 - short name for the kernel module
 from . import state
-from .core import (
-    MAX_NOISE_BYTES,
-    EnvOptions,
-    draw_plant,
-    episode_table,
-    layout,
-    measured_size,
-    sample_trajectory,
-)
+from .layout import measured_size, table_columns
+from .options import MAX_NOISE_BYTES, EnvOptions, draw_plant
+from .tables import episode_table, sample_trajectory
 
 # ---------------------------------------------------------------------------------- batch
 #: SimBatch attributes that are NumPy views into the world arrays (rebuilt after unpickling).
@@ -194,7 +188,7 @@ class SimBatch:
                 "fewer envs (num_envs) or a shorter episode"
             )
         self.noise = np.zeros((B, rows, 2 * n)) if self.noise_on else np.zeros((B, 1, 2 * n))
-        self._tab = np.zeros((1, rows, layout(nom)["width"].stop))
+        self._tab = np.zeros((1, rows, table_columns(nom)["width"].stop))
         self.slot_of: dict[int, tuple[int, dict[str, Any]]] = {}
         self.entries: list[dict[str, Any]] = [{} for _ in range(B)]
         self._all = np.ones(B, dtype=np.bool_)
@@ -323,7 +317,7 @@ class SimBatch:
         self.cres[b] = self.pk.residuals(self.q[b], self.v[b], self.pp[b], pws, pwm, piws)[0]
         mq = self.q[b] + (self.noise[b, 0, : self.n] if self.noise_on else 0.0)
         mv = self.v[b] + (self.noise[b, 0, self.n :] if self.noise_on else 0.0)
-        lay = layout(opts.nominal)
+        lay = table_columns(opts.nominal)
         row = entry["table"][0]
         yc = np.ascontiguousarray(np.stack([row[lay["pos"]], row[lay["vel"]], row[lay["acc"]]]))
         # The controller's memory starts from the measurement made consistent with its own model

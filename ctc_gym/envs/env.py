@@ -18,7 +18,7 @@ from gymnasium import spaces
 
 from ..models.base import System
 from .batch import SimBatch
-from .core import info_keys, parse_options, real_array, reset_trajectory, take_id_arguments, termination_info
+from .core import info_keys, termination_info
 from .layout import (
     ObservationFilters,
     general_error_column,
@@ -30,6 +30,8 @@ from .layout import (
     observation_space,
     table_columns,
 )
+from .options import parse_options, real_array, take_id_arguments
+from .tables import reset_trajectory
 
 
 class NatCoordEnv(gym.Env):

@@ -7,7 +7,7 @@ from __future__ import annotations
 import inspect
 
 from ..models.base import System
-from . import core
+from . import core, options
 from .layout import INFO_FLAGS, OBS_BOUND, info_fields, observation_fields
 
 
@@ -34,7 +34,7 @@ def _defaults(system: System) -> list[tuple[str, float, str]]:
 
 def manual(system: System, residual: bool) -> str:
     """The Markdown manual of ``system``'s plain or residual environment."""
-    opts = core.parse_options(residual, ["human", "rgb_array"], system=system.name, action_dtype="float32")
+    opts = options.parse_options(residual, ["human", "rgb_array"], system=system.name, action_dtype="float32")
     m = opts.nominal
     env_id = f"{system.env_name(residual)}-{system.versions[-1]}"
     plain_id = f"{system.env_name(False)}-{system.versions[-1]}"
@@ -209,7 +209,7 @@ def manual(system: System, residual: bool) -> str:
         '| `action_dtype` | `"float32"` (-v1), `"float64"` (-v0) | dtype of the action space |',
         "",
         "Every number has a range, and a value outside it raises `ValueError` naming the argument and "
-        "the range (the constants are in `ctc_gym.envs.core` and `ctc_gym.models.base`). "
+        "the range (the constants are in `ctc_gym.envs.options` and `ctc_gym.models.base`). "
         '`reset(options={"trajectory": {...}})` sets the trajectory of one episode. All randomness '
         "comes from `self.np_random`.",
         "",

@@ -15,7 +15,7 @@ from numba import njit
 from .._validation import bounded_int
 from ..models.base import System
 from .batch import SimBatch
-from .core import info_keys, parse_options, real_array, reset_trajectory, take_id_arguments, termination_info
+from .core import info_keys, termination_info
 from .layout import (
     ObservationFilters,
     general_error_column,
@@ -27,6 +27,8 @@ from .layout import (
     observation_space,
     table_columns,
 )
+from .options import parse_options, real_array, take_id_arguments
+from .tables import reset_trajectory
 
 
 @njit(cache=True)
