@@ -1,7 +1,8 @@
 """First use of an environment: a fresh process from ``import`` to its first ``step``.
 
-Run: ``python -m benchmarks.first_use [--env ID] [--rounds K] [--source DIR]``. Each round starts
-two fresh subprocesses for one env id:
+Run: ``python -m benchmarks.first_use [--env ID[,ID...] | --env all] [--rounds K] [--source DIR]``.
+Each round starts two fresh subprocesses for the env id(s) (``all``: every registered system's
+residual -v1 env, made and stepped in one process):
 
 * **cold**: ``NUMBA_CACHE_DIR`` points at an empty folder, so every kernel the env uses compiles;
 * **warm**: a second process on the cache the cold one left, as every later process runs;
@@ -47,16 +48,17 @@ rec = _Rec()
 event.register("numba:compile", rec)
 import gymnasium as gym
 import numpy as np
-env_id = sys.argv[1]
-if not env_id.startswith("CartPole-v"):
+env_ids = sys.argv[1].split(",")
+if not env_ids[0].startswith("CartPole-v"):
     import ctc_gym  # noqa: F401
 t_import = time.perf_counter() - t0
-env = gym.make(env_id)
+envs = [gym.make(i) for i in env_ids]
 t_make = time.perf_counter() - t0
-env.reset(seed=0)
+for env in envs:
+    env.reset(seed=0)
 t_reset = time.perf_counter() - t0
-a = env.action_space.sample() * 0
-env.step(a)
+for env in envs:
+    env.step(env.action_space.sample() * 0)
 t_step = time.perf_counter() - t0
 print(json.dumps({"import": t_import, "make": t_make, "reset": t_reset, "total": t_step,
                   "cpu": time.process_time() - c0, "kernels": rec.done}))
@@ -91,12 +93,23 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(
         description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
     )
-    parser.add_argument("--env", default="CartPoleNatCoordResidual-v1")
+    parser.add_argument(
+        "--env",
+        default="CartPoleNatCoordResidual-v1",
+        help="an env id, several joined by commas (one process makes and steps each), or 'all': "
+        "every registered system's residual -v1 env",
+    )
     parser.add_argument("--rounds", type=int, default=1)
     parser.add_argument("--source", action="append", default=[], help="another checkout to compare")
     parser.add_argument("--kernels", action="store_true", help="list per-kernel times")
     args = parser.parse_args(argv)
     here = str(Path(__file__).resolve().parents[1])
+    if args.env == "all":
+        from ctc_gym.models import REGISTRY
+
+        args.env = ",".join(
+            f"{REGISTRY[name].env_name(True)}-v1" for name in sorted(REGISTRY) if REGISTRY[name].environments
+        )
     sources = [("this checkout", here)] + [(s, s) for s in args.source]
     rows = []
     for label, src in sources:
@@ -131,7 +144,7 @@ def main(argv: list[str] | None = None) -> None:
     for label, cold, warm, yard in rows:
         print(
             f"| {label} | {fmt(cold)} | {fmt(warm)} | {med(y['total'] for y in yard):.2f} s | "
-            "cold ≤ 10 s, warm ≤ 0.5 s |"
+            "cold ≤ 15 s CPU per system, warm ≤ 1.0 s |"
         )
 
 
