@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from . import _bundled
+from . import _bundled, schema
 from ._validation import gain_matrix, in_range
 from ._yaml import MAX_YAML_BYTES, MAX_YAML_DEPTH, _clip, load_yaml_text
 from .controller import ComputedTorqueController
@@ -63,12 +63,9 @@ SYSTEMS: Mapping[str, type[NatCoordModel]] = _Systems()
 _CONTROLLER_DEFAULTS: dict[str, Any] = {
     "Kp": [8.0, 0.8, 0.8],
     "Kd": [20.0, 4.0, 4.0],
-    "h": 0.01,
-    "tol_residual": 1e-9,
-    "tol_step": 1e-9,
-    "max_iterations": 20,
+    **schema.defaults("controller"),
 }
-_PLANT_DEFAULTS: dict[str, Any] = {"alpha": 5.0, "beta": 5.0, "force_limit": None, "substeps": 2}
+_PLANT_DEFAULTS: dict[str, Any] = schema.defaults("plant")
 _TOP_KEYS = {"name", "system", "model", "controller", "plant", "trajectory"}
 
 #: Closed ranges [low, high] of every number a config accepts (SI units). Model parameters not
@@ -85,19 +82,13 @@ BOUNDS: dict[str, tuple[float, float]] = {
     "model.*": (-1e6, 1e6),
     "controller.Kp": (-1e6, 1e6),  # every entry
     "controller.Kd": (-1e6, 1e6),  # every entry
-    "controller.h": (1e-4, 0.1),  # s
-    "controller.tol_residual": (1e-16, 1e-2),
-    "controller.tol_step": (1e-16, 1e-2),
-    "controller.max_iterations": (1, 100),
-    "plant.alpha": (0.0, 1e3),  # 1/s
-    "plant.beta": (0.0, 1e3),  # 1/s
-    "plant.force_limit": (1e-9, 1e6),  # N, every entry (null: unbounded)
-    "plant.substeps": (1, 100),
+    # controller.h, .tol_residual, .tol_step, .max_iterations, plant.*: ctc_gym.schema (below)
     "trajectory.duration": (1e-3, 1e5),  # s
     "trajectory.x0": (-1e3, 1e3),  # m
     "trajectory.distance": (-1e3, 1e3),  # m
     "trajectory.steepness": (1e-6, 1e3),  # 1/s
     "trajectory.center": (-1e5, 1e5),  # s
+    **{name: setting.range for name, setting in schema.SETTINGS.items()},
 }
 #: Most control instants (duration / h + 1) in one run: bounds memory and run time.
 MAX_STEPS = 200_001

@@ -272,15 +272,17 @@ def check_force_limit(
     l: int,  # noqa: E741
     name: str = "force_limit",
     maximum: float = np.inf,
+    minimum: float = 0.0,
 ) -> np.ndarray:
     """Force limits as an (l,) array, +inf where unbounded; ``None`` means unbounded. A number
     (or 0-d array) applies to every input; a list gives one limit per input (None: unbounded).
-    Each limit must be > 0 and at most ``maximum`` [N]."""
+    Each limit must be > 0, at least ``minimum`` and at most ``maximum`` [N]."""
 
     def one(label: str, v: Any) -> float:
         f = positive(label, v)
-        if f > maximum:
-            raise ValueError(f"{label} must be in (0, {maximum:g}] N or null; got {f:g}")
+        if f > maximum or f < minimum:
+            shown = f"[{minimum:g}, " if minimum > 0 else "(0, "
+            raise ValueError(f"{label} must be in {shown}{maximum:g}] N or null; got {f:g}")
         return f
 
     if force_limit is None:

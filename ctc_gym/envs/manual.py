@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import inspect
 
+from .. import schema
 from ..models.base import System
 from . import core, options
 from .layout import INFO_FLAGS, OBS_BOUND, info_fields, observation_fields
@@ -208,8 +209,18 @@ def manual(system: System, residual: bool) -> str:
         '| `render_mode` | `None` | `"human"` or `"rgb_array"` |',
         '| `action_dtype` | `"float32"` (-v1), `"float64"` (-v0) | dtype of the action space |',
         "",
+        "The run settings a config file shares (declared once, in `ctc_gym.schema`):",
+        "",
+        "| setting | default | range | unit | meaning |",
+        "|---|---|---|---|---|",
+        *(
+            f"| `{st.name}` | {st.default} | [{st.low:g}, {st.high:g}] | {st.unit or '-'} | {st.doc} |"
+            for st in schema.SETTINGS.values()
+        ),
+        "",
         "Every number has a range, and a value outside it raises `ValueError` naming the argument and "
-        "the range (the constants are in `ctc_gym.envs.options` and `ctc_gym.models.base`). "
+        "the range (the constants are in `ctc_gym.schema`, `ctc_gym.envs.options` and "
+        "`ctc_gym.models.base`). "
         '`reset(options={"trajectory": {...}})` sets the trajectory of one episode. All randomness '
         "comes from `self.np_random`.",
         "",

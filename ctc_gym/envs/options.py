@@ -11,6 +11,7 @@ from typing import Any
 
 import numpy as np
 
+from .. import schema
 from .._validation import bounded_int, finite_float, in_range, short_repr
 from ..models import DEFAULT_SYSTEM
 from ..models.base import NatCoordModel, System, get_system
@@ -51,12 +52,13 @@ DEFAULT_RANDOMIZATION = {"distance": (0.5, 1.0), "steepness": (0.8, 1.5), "cente
 # Bounds of the numeric arguments (closed intervals), from physics and memory. Every accepted
 # number has one; a value outside is refused at construction with the range in the message.
 MAX_EPISODE_STEPS = 100_000  #: control steps per episode (duration / h)
-H_RANGE = (1e-4, 0.1)  #: controller.h [s]
-TOL_RANGE = (1e-15, 1e-3)  #: controller.tol_residual, controller.tol_step
-MAX_ITERATIONS = 1000  #: controller.max_iterations
-BAUMGARTE_RANGE = (0.0, 1e3)  #: plant.alpha, plant.beta [1/s]
-MAX_SUBSTEPS = 1000  #: plant.substeps
-FORCE_RANGE = (1e-6, 1e4)  #: force_limit, force_scale, residual_scale [N]
+# The settings a config shares (controller.*, plant.*): declared once in ctc_gym.schema.
+H_RANGE = schema.bounds("controller.h")  #: controller.h [s]
+TOL_RANGE = schema.bounds("controller.tol_residual")  #: controller.tol_residual, controller.tol_step
+MAX_ITERATIONS = int(schema.bounds("controller.max_iterations")[1])  #: controller.max_iterations
+BAUMGARTE_RANGE = schema.bounds("plant.alpha")  #: plant.alpha, plant.beta [1/s]
+MAX_SUBSTEPS = int(schema.bounds("plant.substeps")[1])  #: plant.substeps
+FORCE_RANGE = schema.bounds("plant.force_limit")  #: force_limit, force_scale, residual_scale [N]
 MAX_DELAY_STEPS = 1000  #: actuator_delay_steps
 MAX_PREVIEW_STEPS = 1000  #: preview_steps
 MAX_OBSERVATION_FILTERS = 4  #: observation_filters: at most this many time constants
@@ -252,10 +254,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
     ctrl = {
         "Kp": cls.default_gains[0],
         "Kd": cls.default_gains[1],
-        "h": 0.01,
-        "tol_residual": 1e-9,
-        "tol_step": 1e-9,
-        "max_iterations": 20,
+        **schema.defaults("controller"),
     }
     ctrl.update(_mapping("controller", kwargs.get("controller"), _CONTROLLER_KEYS))
     from .._validation import gain_matrix
@@ -263,7 +262,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
     Kp = gain_matrix("controller.Kp", ctrl["Kp"], nominal.n, nominal.coordinate_names)
     Kd = gain_matrix("controller.Kd", ctrl["Kd"], nominal.n, nominal.coordinate_names)
     h = in_range("controller.h", ctrl["h"], *H_RANGE)
-    plant = {"alpha": 5.0, "beta": 5.0, "substeps": 2}
+    plant = {k: v for k, v in schema.defaults("plant").items() if k in _PLANT_KEYS}
     plant.update(_mapping("plant", kwargs.get("plant"), _PLANT_KEYS))
 
     trajectory = parse_trajectory("trajectory", kwargs.get("trajectory"), cls, None)
@@ -523,7 +522,7 @@ def _force_bounds(raw: Any, model: NatCoordModel) -> tuple[np.ndarray, np.ndarra
     [0, T_max]). Returns (the symmetric limit max(|lower|, |upper|), lower, upper), each (l,) [N]."""
     l, top = model.l, FORCE_RANGE[1]  # noqa: E741
     if not isinstance(raw, dict):
-        limit = check_force_limit(raw, l, "force_limit", top)
+        limit = check_force_limit(raw, l, "force_limit", top, FORCE_RANGE[0])
         return limit, -limit, limit.copy()
     bounds = _mapping("force_limit", raw, ("lower", "upper"))
     if set(bounds) != {"lower", "upper"}:
