@@ -60,25 +60,16 @@ class _Systems(Mapping):
 #: Model classes by the config's ``system`` name (every registered system).
 SYSTEMS: Mapping[str, type[NatCoordModel]] = _Systems()
 
-_CONTROLLER_DEFAULTS: dict[str, Any] = {
-    "Kp": [8.0, 0.8, 0.8],
-    "Kd": [20.0, 4.0, 4.0],
-    **schema.defaults("controller"),
-}
+#: Kp, Kd: each system's ``default_gains`` (see _controller_defaults).
+_CONTROLLER_DEFAULTS: dict[str, Any] = schema.defaults("controller")
 _PLANT_DEFAULTS: dict[str, Any] = schema.defaults("plant")
 _TOP_KEYS = {"name", "system", "model", "controller", "plant", "trajectory"}
 
 #: Closed ranges [low, high] of every number a config accepts (SI units). Model parameters not
 #: listed here get ``BOUNDS["model.*"]``; moves are checked per move (``trajectory.moves[j].*``).
 BOUNDS: dict[str, tuple[float, float]] = {
-    "model.m1": (1e-3, 1e4),  # kg
-    "model.m2": (1e-3, 1e4),  # kg
-    "model.m_w": (1e-3, 1e4),  # kg
-    "model.L": (1e-3, 1e3),  # m
-    "model.g": (1e-2, 1e2),  # m/s^2
-    "model.viscous": (0.0, 1e4),  # N s/m
-    "model.coulomb": (0.0, 1e4),  # N
-    "model.coulomb_smoothing": (1e-9, 10.0),  # m/s
+    # model.<parameter>: the system's own ranges, checked when the model is built (each model
+    # class declares its parameters' ranges); this one only keeps every number finite and sane.
     "model.*": (-1e6, 1e6),
     "controller.Kp": (-1e6, 1e6),  # every entry
     "controller.Kd": (-1e6, 1e6),  # every entry
@@ -146,11 +137,8 @@ def _check_path(traj: Any, prefix: str) -> None:
 
 def _controller_defaults(system: str) -> dict[str, Any]:
     """The controller defaults with the system's own ``default_gains`` (Kp, Kd)."""
-    out = dict(_CONTROLLER_DEFAULTS)
-    gains = getattr(SYSTEMS[system], "default_gains", None)
-    if gains is not None:
-        out["Kp"], out["Kd"] = list(gains[0]), list(gains[1])
-    return out
+    gains = SYSTEMS[system].default_gains
+    return {"Kp": list(gains[0]), "Kd": list(gains[1]), **_CONTROLLER_DEFAULTS}
 
 
 def _section(data: dict[str, Any], key: str, defaults: dict[str, Any] | None) -> dict[str, Any]:
