@@ -199,10 +199,10 @@ class Config:
             object.__setattr__(self, "trajectory", parse({}))
         if not isinstance(self.model, dict):
             raise ValueError(f"model must be a mapping; got {_short(self.model)}")
-        for key, value in self.model.items():
+        model = self.build_model()  # validates model.* by the model's own ranges (unknown keys, signs)
+        for key, value in self.model.items():  # and a generic bound on any the model leaves open
             if key in SYSTEMS[system].param_names:
-                _bounded(f"model.{key}", value, f"model.{key}" if f"model.{key}" in BOUNDS else "model.*")
-        model = self.build_model()  # validates model.* (unknown keys, signs)
+                _bounded(f"model.{key}", value, "model.*")
         c = self.controller
         for gain in ("Kp", "Kd"):
             arr = gain_matrix(f"controller.{gain}", c[gain], model.n, model.coordinate_names)
