@@ -315,8 +315,11 @@ def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
     log, _ = proc.communicate(timeout=300)
     assert proc.returncode == 1, log[-3000:]
     assert "continue with --resume" in log
-    first = _trials(out)  # seed 0, and seed 1 if it finished during the graceful stop
-    assert 1 <= len(first) < 3 and first[0]["seed"] == 0, [t["seed"] for t in first]
+    # One or two finished trials: usually seed 0 (and seed 1 if it finished during the graceful
+    # stop); on a loaded machine a trial that failed and waits for its retry (max_failures) can
+    # leave a later seed the finished one, so they are matched by name below, not by position.
+    first = _trials(out)
+    assert 1 <= len(first) < 3, [t["seed"] for t in first]
     stamps = [(Path(t["model"]) / "best_model.zip").stat().st_mtime_ns for t in first]
 
     other = tmp_path / "other"
@@ -334,8 +337,10 @@ def test_interrupted_sweep_resumes_without_rerunning_finished_trials(tmp_path):
     trials = _trials(out)
     assert [t["seed"] for t in trials] == [0, 1, 2]
     assert all(t["timesteps"] == 512 for t in trials)
-    for before, stamp, after in zip(first, stamps, trials):  # finished trials did not run again
-        assert after["name"] == before["name"] and after["attempts"] == 1
+    by_name = {t["name"]: t for t in trials}
+    for before, stamp in zip(first, stamps):  # finished trials did not run again
+        after = by_name[before["name"]]
+        assert after["attempts"] == before["attempts"]
         assert after["metrics"] == before["metrics"]
         assert (Path(after["model"]) / "best_model.zip").stat().st_mtime_ns == stamp
     assert len(json.loads((out / "timing.json").read_text())) == 2
