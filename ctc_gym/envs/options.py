@@ -52,12 +52,8 @@ DEFAULT_RANDOMIZATION = {"distance": (0.5, 1.0), "steepness": (0.8, 1.5), "cente
 # Bounds of the numeric arguments (closed intervals), from physics and memory. Every accepted
 # number has one; a value outside is refused at construction with the range in the message.
 MAX_EPISODE_STEPS = 100_000  #: control steps per episode (duration / h)
-# The settings a config shares (controller.*, plant.*): declared once in ctc_gym.schema.
-H_RANGE = schema.bounds("controller.h")  #: controller.h [s]
-TOL_RANGE = schema.bounds("controller.tol_residual")  #: controller.tol_residual, controller.tol_step
-MAX_ITERATIONS = int(schema.bounds("controller.max_iterations")[1])  #: controller.max_iterations
-BAUMGARTE_RANGE = schema.bounds("plant.alpha")  #: plant.alpha, plant.beta [1/s]
-MAX_SUBSTEPS = int(schema.bounds("plant.substeps")[1])  #: plant.substeps
+# The settings a config shares (controller.*, plant.*) are declared once in ctc_gym.schema and
+# checked by _setting().
 FORCE_RANGE = schema.bounds("plant.force_limit")  #: force_limit, force_scale, residual_scale [N]
 MAX_DELAY_STEPS = 1000  #: actuator_delay_steps
 MAX_PREVIEW_STEPS = 1000  #: preview_steps
@@ -69,6 +65,15 @@ WEIGHT_RANGE = (0.0, 1e3)  #: reward_weights.*
 TRACKING_ERROR_RANGE = (1e-6, 100.0)  #: max_tracking_error [m]
 CONSTRAINT_RESIDUAL_RANGE = (1e-12, 1.0)  #: max_constraint_residual [m]
 MAX_NOISE_BYTES = 2 * 2**30  #: memory of one batch's sensor-noise table
+
+
+def _setting(name: str, value: Any) -> Any:
+    """``value`` of the shared run setting ``name`` (``ctc_gym.schema``), checked against its
+    declared range (an integer setting accepts integers only)."""
+    s = schema.SETTINGS[name]
+    if s.integer:
+        return bounded_int(name, value, int(s.low), int(s.high))
+    return in_range(name, value, s.low, s.high)
 
 
 def _mapping(name: str, value: Any, allowed: set[str] | tuple[str, ...]) -> dict[str, Any]:
@@ -261,7 +266,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
 
     Kp = gain_matrix("controller.Kp", ctrl["Kp"], nominal.n, nominal.coordinate_names)
     Kd = gain_matrix("controller.Kd", ctrl["Kd"], nominal.n, nominal.coordinate_names)
-    h = in_range("controller.h", ctrl["h"], *H_RANGE)
+    h = _setting("controller.h", ctrl["h"])
     plant = {k: v for k, v in schema.defaults("plant").items() if k in _PLANT_KEYS}
     plant.update(_mapping("plant", kwargs.get("plant"), _PLANT_KEYS))
 
@@ -337,12 +342,12 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         Kp=Kp,
         Kd=Kd,
         h=h,
-        tol_residual=in_range("controller.tol_residual", ctrl["tol_residual"], *TOL_RANGE),
-        tol_step=in_range("controller.tol_step", ctrl["tol_step"], *TOL_RANGE),
-        max_iterations=bounded_int("controller.max_iterations", ctrl["max_iterations"], 1, MAX_ITERATIONS),
-        alpha=in_range("plant.alpha", plant["alpha"], *BAUMGARTE_RANGE),
-        beta=in_range("plant.beta", plant["beta"], *BAUMGARTE_RANGE),
-        substeps=bounded_int("plant.substeps", plant["substeps"], 1, MAX_SUBSTEPS),
+        tol_residual=_setting("controller.tol_residual", ctrl["tol_residual"]),
+        tol_step=_setting("controller.tol_step", ctrl["tol_step"]),
+        max_iterations=_setting("controller.max_iterations", ctrl["max_iterations"]),
+        alpha=_setting("plant.alpha", plant["alpha"]),
+        beta=_setting("plant.beta", plant["beta"]),
+        substeps=_setting("plant.substeps", plant["substeps"]),
         force_limit=limits[0],
         force_lower=limits[1],
         force_upper=limits[2],
