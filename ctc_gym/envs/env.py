@@ -21,13 +21,12 @@ from .batch import SimBatch
 from .core import info_keys, termination_info
 from .layout import (
     ObservationFilters,
-    general_error_column,
-    general_errors,
     info_block,
     info_block_args,
     info_block_columns,
     observation_slices,
     observation_space,
+    output_errors,
     table_columns,
 )
 from .options import parse_options, real_array, take_id_arguments
@@ -67,7 +66,7 @@ class NatCoordEnv(gym.Env):
         width, self._info_keys = info_keys(opts)
         self._info_args_now: tuple | None = None
         self._steps = opts.steps
-        self._err_col = general_error_column(opts, self._info_keys)
+        self._output_errors = output_errors(opts, self._info_keys)
         self._info_row = np.empty((1, width))
         scalars = [(k, at) for k, at in self._info_keys if isinstance(at, int)]
         self._info_names = [k for k, _ in scalars]
@@ -155,8 +154,8 @@ class NatCoordEnv(gym.Env):
         if reset or self._info_args_now is None:
             self._info_args_now = info_block_args(self._info_row, sim, self._info_columns)
         info_block(*self._info_args_now)
-        if self._err_col is not None:  # outputs that are not coordinates
-            general_errors(blk, opts, sim.q, sim._tab, sim.pidx, sim.kstep, self._err_col)
+        if self._output_errors is not None:  # outputs that are not coordinates
+            self._output_errors(blk, sim.q, sim._tab, sim.pidx, sim.kstep)
         info: dict[str, Any] = dict(zip(self._info_names, self._info_pick(blk[0].tolist())))
         for key, view in self._info_views:
             info[key] = view.copy()

@@ -240,7 +240,7 @@ def info_columns(model: NatCoordModel, system=None) -> tuple[list, list]:
     """Where the info's errors and references live in an episode-table row: ``(errors, refs)``
     with errors = [(key, coordinate index, desired column)] and refs = [(key, column)], in
     :func:`info_fields` order. For a ``system`` whose outputs are not coordinates (a general
-    servo) the errors' coordinate index is a placeholder: :func:`general_errors` writes them."""
+    servo) the errors' coordinate index is a placeholder: :class:`OutputErrors` writes them."""
     lay = table_columns(model)
     names = model.coordinate_names
     if system is not None and system.servo is not None:
@@ -327,23 +327,35 @@ def info_block(out, h, kstep, nref, q, v, applied, cres, rew, tab, pidx, err, re
             out[b, o + nl] = stats[b, 1]
 
 
-def general_error_column(opts: EnvOptions, keys: list[tuple[str, int | slice]]) -> int | None:
-    """The float-info column (``keys`` from :func:`info_index`) from which :func:`general_errors`
-    writes the output errors, or None where the outputs are coordinates (no general servo)."""
+def output_errors(opts: EnvOptions, keys: list[tuple[str, int | slice]]) -> OutputErrors | None:
+    """The writer of the output errors into the float info (``keys`` from :func:`info_index`),
+    or None where the outputs are coordinates (no general servo) and the kernel writes them."""
     if opts.system.servo is None:
         return None
-    return dict(keys)[f"{opts.system.outputs[0].name}_error"]
+    return OutputErrors(opts, dict(keys)[f"{opts.system.outputs[0].name}_error"])
 
 
-def general_errors(blk: np.ndarray, opts: EnvOptions, q: np.ndarray, tab, pidx, kstep, col: int) -> None:
-    """The output errors h(q) − p of a system with a general servo, into columns ``col`` … of the
-    float info ``blk`` (B, K), wrapped for angular outputs; ``q`` (B, n) the true coordinates."""
-    model, servo = opts.nominal, opts.system.servo
-    period = np.asarray(servo.period if servo.period else (0.0,) * model.l, dtype=np.float64)
-    pos = table_columns(model)["pos"]
-    for b in range(q.shape[0]):
-        err = np.asarray(model.output(q[b]), dtype=np.float64).reshape(-1)
-        err = err - tab[pidx[b], min(int(kstep[b]), opts.steps), pos]
-        wrap = period > 0
-        err[wrap] -= period[wrap] * np.floor(err[wrap] / period[wrap] + 0.5)
-        blk[b, col : col + model.l] = err
+class OutputErrors:
+    """Writes the output errors h(q) − p of a system with a general servo into columns ``col`` …
+    of the float info ``blk`` (B, K), wrapped for angular outputs. Everything that does not change
+    per step (the wrap periods, the table columns) is computed once, here."""
+
+    def __init__(self, opts: EnvOptions, col: int) -> None:
+        model, servo = opts.nominal, opts.system.servo
+        period = np.asarray(servo.period if servo.period else (0.0,) * model.l, dtype=np.float64)
+        self._wrap = np.flatnonzero(period > 0)
+        self._period = period[self._wrap]
+        self._output = model.output
+        self._pos = table_columns(model)["pos"]
+        self._cols = slice(col, col + model.l)
+        self._last = opts.steps
+
+    def __call__(self, blk: np.ndarray, q: np.ndarray, tab, pidx, kstep) -> None:
+        """``q`` (B, n) the true coordinates; ``tab`` the episode tables indexed by ``pidx`` (B,)
+        at the instants ``kstep`` (B,)."""
+        err = np.asarray(self._output(q), dtype=np.float64).reshape(q.shape[0], -1)
+        err = err - tab[pidx, np.minimum(kstep, self._last)][:, self._pos]
+        if self._wrap.size:
+            w, per = self._wrap, self._period
+            err[:, w] -= per * np.floor(err[:, w] / per + 0.5)
+        blk[:, self._cols] = err

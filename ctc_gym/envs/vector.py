@@ -18,13 +18,12 @@ from .batch import SimBatch
 from .core import info_keys, termination_info
 from .layout import (
     ObservationFilters,
-    general_error_column,
-    general_errors,
     info_block,
     info_block_args,
     info_block_columns,
     observation_slices,
     observation_space,
+    output_errors,
     table_columns,
 )
 from .options import parse_options, real_array, take_id_arguments
@@ -140,7 +139,7 @@ class NatCoordVectorEnv(VectorEnv):
         self._info_rows, self._info_keys = info_keys(opts)
         self._masks: dict[tuple[bool, bool], dict[str, np.ndarray]] = {}
         self._info_columns = info_block_columns(opts)
-        self._err_col = general_error_column(opts, self._info_keys)
+        self._output_errors = output_errors(opts, self._info_keys)
         self._renderer = None
 
     def __setstate__(self, state: dict[str, Any]) -> None:
@@ -240,8 +239,8 @@ class NatCoordVectorEnv(VectorEnv):
         sim = self._sim
         blk = np.empty((self.num_envs, self._info_rows))
         info_block(*info_block_args(blk, sim, self._info_columns))
-        if self._err_col is not None:  # outputs that are not coordinates
-            general_errors(blk, self.options, sim.q, sim._tab, sim.pidx, sim.kstep, self._err_col)
+        if self._output_errors is not None:  # outputs that are not coordinates
+            self._output_errors(blk, sim.q, sim._tab, sim.pidx, sim.kstep)
         return blk
 
     def output_errors(self) -> np.ndarray:
