@@ -1,19 +1,35 @@
-"""The physical limit of a scenario: the floor no causal policy can beat.
+"""The physical limit of a scenario with bounded inputs: the floor no causal policy can beat.
 
-    python -m baselines.limits [--scenarios paper_saturated,hard] [--out DIR]
+    python -m baselines.limits [--scenarios a,b] [--out DIR]
 
-For each scenario, a clairvoyant optimisation: the best open-loop, force-bounded cart force for
-the whole episode, knowing the *true* plant (the scenario's simulated parameters, viscous
-friction included) and the whole path, on the cart-pole linearised about the hanging rope and
-discretised with a zero-order hold at h. It minimises the RMS payload error Σ (x2 − x2ᵈ)² over
-the instants t_1 .. t_N, from the simulated plant's own reference state at t = 0, subject to
-|F| ≤ F_max; the QP is sparse and solved by OSQP. The optimal force is then replayed open-loop
-in the nonlinear environment, which scores it like any policy.
+For each scenario (default: every bundled one that declares a ``force_limit``, of any system;
+``randomized``, whose limit is drawn per episode, is not one), a clairvoyant optimisation: the
+best open-loop input sequence for the whole episode within the bounds, knowing the *true* plant
+(the scenario's simulated model, viscous friction included) and the whole path. The plant is
+linearised at every control instant of its own analytical reference (the reference the env
+scores against; :func:`~baselines.linear.linearize_along`) and discretised with a zero-order
+hold at h; the optimum minimises Σ_{j=1..N} |y_j − y_jᵈ|² (the scored outputs, unweighted: the
+primary score of the evaluation) from the plant's initial state, subject to lo ≤ u_j ≤ hi (the
+declared limits within the action range ±force_scale); the QP is sparse and solved by OSQP with
+solution polishing (:func:`optimal_inputs`).
 
-Coulomb friction F_c is not linear: it is bracketed by solving with F_max − F_c (the force left
-when friction opposes the cart) and F_max + F_c (when it helps); the scenario's true limit lies
-between the two linear optima. The delay of a scenario is a shift of a clairvoyant open-loop
-input, so it changes nothing and is ignored; sensor noise does not reach an open-loop input.
+The optimum is then replayed in the nonlinear environment, which scores it like any policy, in
+two ways: open loop, and stabilised, u_j = u*_j − K_j (x_j − x*_j) clipped to the bounds, with
+K_j the finite-horizon LQR gains along the same linearisation and x_j the true state (it is
+clairvoyant too). Both replays are inputs within the bounds, so each score that completes the
+episode is an *upper bound* of the true limit. The linear optimum is the limit of the
+linearised problem: where a replay reaches it within ``TIGHT`` (10 %) the linearisation holds
+along the optimum and the limit is bracketed between the linear optimum and that replay; where
+not (a replay far above it, or diverging), only the replay's upper bound is sound, and the
+table says so.
+
+Coulomb friction F_c is not linear (its tanh is linearised to a wall of damping at rest): it is
+left out of the linear model and bracketed, as on the cart-pole, by solving with the bounds
+shrunk by the friction force mapped to the inputs (F_max − F_c: friction opposes the motion
+throughout) and widened by it (F_max + F_c: friction helps throughout). The replays run the
+first and add the friction's compensation along the path, which stays within the true bounds.
+A scenario's actuator delay is a shift of a clairvoyant open-loop input and is ignored; sensor
+noise does not reach an open-loop input (the stabilised replay reads the true state).
 
 Writes DIR/limits.json and DIR/limits.md (default results/limits) and prints the table.
 """
@@ -30,115 +46,298 @@ import gymnasium as gym
 import numpy as np
 
 from ctc_gym._io import atomic_write_text
+from ctc_gym.scoring import EpisodeRecorder, primary
 
-from .common import PLAIN_ID, UsageError, load_scenario
-from .linear import linear_model, minimal_from_natural
+from .common import PLAIN_ID, UsageError, load_scenario, scenario_env_id, scenario_names
+from .linear import (
+    Partition,
+    ReferenceLinearization,
+    inverse_dynamics_inputs,
+    linearize_along,
+    model_functions,
+    output_function,
+)
+from .mpc import input_bounds, stage_weights, tracking_gains
 
-#: Scenarios with a force limit, where the floor is well above zero.
-DEFAULT_SCENARIOS = ("paper_saturated", "hard")
+#: A replay within this fraction of the linear optimum: the linearisation holds along it.
+TIGHT = 0.10
+#: The stabilised replay's input weight per (input / force_scale)², the generic LQR's: gentle
+#: gains, since the optimum rides its bounds and a clipped correction only acts one way.
+STABILISER_R = 100.0
 
 
-def optimal_open_loop(
-    A: np.ndarray, B: np.ndarray, C: np.ndarray, s0: np.ndarray, target: np.ndarray, f_max: float
+def saturated_scenarios() -> list[str]:
+    """The bundled scenarios that declare a ``force_limit`` (of any system)."""
+    return [n for n in scenario_names() if load_scenario(n).get("force_limit") is not None]
+
+
+def optimal_inputs(
+    A: np.ndarray,
+    B: np.ndarray,
+    C: np.ndarray,
+    x0: np.ndarray,
+    lower: np.ndarray,
+    upper: np.ndarray,
+    target: np.ndarray | None = None,
+    offset: np.ndarray | None = None,
+    eps: float = 1e-6,
+    max_iter: int = 200_000,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The force sequence F_0 .. F_{N−1} (N = target.size) with |F_k| ≤ f_max minimising
-    Σ_{k=1..N} (C s_k − target_k)², for s_{k+1} = A s_k + B F_k from s0; returns (F, C s_{1..N}).
+    """The input sequence u_0 .. u_{N−1} with lower_j ≤ u_j ≤ upper_j minimising
+    Σ_{j=1..N} |C_j x_j − target_j|² for x_{j+1} = A_j x_j + B_j u_j + c_j from x0, and its states.
 
-    Sparse QP in z = [s_1 .. s_N, F_0 .. F_{N−1}] (5N unknowns), solved by OSQP to 1e-6 with
-    solution polishing (1e-8 changes the paper_saturated RMS by less than 0.01 %)."""
+    A (N, nx, nx), B (N, nx, nu), C (N, ny, nx) (C[j − 1] weighs x_j), x0 (nx,), lower, upper
+    (N, nu) (±inf allowed), target (N, ny) and ``offset`` c (N, nx) (default 0). Returns (u (N,
+    nu), x (N, nx), the states x_1 .. x_N). A sparse QP in z = [x_1 .. x_N, u_0 .. u_{N−1}],
+    solved by OSQP to ``eps`` with solution polishing; ``RuntimeError`` if it returns no
+    solution."""
     import osqp
     import scipy.sparse as sp
 
-    N = target.size
-    ns = 4
-    # cost ½ zᵀ P z + qᵀ z with P = 2 blockdiag(CᵀC), q = −2 target_k C on the states
-    cc = sp.csc_matrix(np.outer(C, C))
-    P = sp.block_diag([sp.kron(sp.eye(N), 2.0 * cc), sp.csc_matrix((N, N))], format="csc")
-    q = np.concatenate([(-2.0 * target[:, None] * C[None, :]).ravel(), np.zeros(N)])
-    # dynamics: s_{k+1} − A s_k − B F_k = 0 (k = 0: = A s0)
-    shift = sp.kron(sp.eye(N, k=-1), sp.csc_matrix(A))
-    dyn = sp.hstack([sp.eye(N * ns) - shift, -sp.kron(sp.eye(N), sp.csc_matrix(B.reshape(ns, 1)))])
-    rhs = np.zeros(N * ns)
-    rhs[:ns] = A @ s0
-    box = sp.hstack([sp.csc_matrix((N, N * ns)), sp.eye(N)])
-    Acon = sp.vstack([dyn, box], format="csc")
-    lo = np.concatenate([rhs, np.full(N, -f_max)])
-    hi = np.concatenate([rhs, np.full(N, f_max)])
-    prob = osqp.OSQP()
-    prob.setup(
-        P, q, Acon, lo, hi, verbose=False, eps_abs=1e-6, eps_rel=1e-6, max_iter=200_000, polishing=True
+    A, B, C = (np.asarray(a, dtype=np.float64) for a in (A, B, C))
+    N, nx, nu = B.shape
+    ny = C.shape[1]
+    target = np.zeros((N, ny)) if target is None else np.asarray(target, dtype=np.float64).reshape(N, ny)
+    # cost ½ zᵀ P z + qᵀ z: P = 2 blockdiag(C_jᵀ C_j), q = −2 C_jᵀ target_j on the states
+    P = sp.block_diag([sp.block_diag([2.0 * c.T @ c for c in C]), sp.csc_matrix((N * nu, N * nu))])
+    P = sp.csc_matrix(P)
+    q = np.concatenate([(-2.0 * np.einsum("jai,ja->ji", C, target)).ravel(), np.zeros(N * nu)])
+    # dynamics: x_{j+1} − A_j x_j − B_j u_j = c_j (j = 0: x_1 − B_0 u_0 = A_0 x0 + c_0)
+    j, a, b = np.meshgrid(np.arange(1, N), np.arange(nx), np.arange(nx), indexing="ij")
+    shift = sp.csc_matrix(
+        (A[1:].ravel(), ((j * nx + a).ravel(), ((j - 1) * nx + b).ravel())), shape=(N * nx, N * nx)
     )
+    dyn = sp.hstack([sp.eye(N * nx) - shift, -sp.block_diag(list(B))])
+    rhs = np.zeros(N * nx) if offset is None else np.asarray(offset, dtype=np.float64).reshape(N * nx).copy()
+    rhs[:nx] += A[0] @ np.asarray(x0, dtype=np.float64)
+    box = sp.hstack([sp.csc_matrix((N * nu, N * nx)), sp.eye(N * nu)])
+    Acon = sp.vstack([dyn, box], format="csc")
+    lo = np.concatenate([rhs, np.asarray(lower, dtype=np.float64).reshape(-1)])
+    hi = np.concatenate([rhs, np.asarray(upper, dtype=np.float64).reshape(-1)])
+    prob = osqp.OSQP()
+    prob.setup(P, q, Acon, lo, hi, verbose=False, eps_abs=eps, eps_rel=eps, max_iter=max_iter, polishing=True)
     res = prob.solve(raise_error=False)
     if res.x is None or not np.all(np.isfinite(res.x)):
         raise RuntimeError(f"OSQP did not solve the open-loop problem ({res.info.status})")
-    z = res.x
-    states = z[: N * ns].reshape(N, ns)
-    return np.clip(z[N * ns :], -f_max, f_max), states @ C
+    x = res.x[: N * nx].reshape(N, nx)
+    u = np.clip(res.x[N * nx :].reshape(N, nu), lower, upper)
+    return u, x
 
 
-def scenario_limit(name: str) -> dict[str, Any]:
-    """The limit of one scenario (see the module docstring); errors in mm, forces in N."""
-    kwargs = load_scenario(name)
-    env = gym.make(PLAIN_ID, **kwargs)
-    opts = env.unwrapped.options
-    f_max = float(opts.force_limit[0])
-    if not np.isfinite(f_max):
-        raise UsageError(f"scenario {name!r} has no force limit: its open-loop floor is zero")
-    p = opts.plant_model.as_dict()
-    coulomb = p["coulomb"]
-    _, info = env.reset(seed=0)
-    s0 = minimal_from_natural(np.asarray(info["q"], float), np.asarray(info["qdot"], float), p["L"])
-    t = opts.trajectory.time_grid(opts.h)
-    target = np.asarray(opts.trajectory(t[1:], 0), dtype=float).reshape(-1)
-    A, B, C = linear_model(p["m1"], p["m2"], p["L"], p["g"], p["viscous"], opts.h)
-    out: dict[str, Any] = {"scenario": name, "force_limit_N": f_max, "coulomb_N": coulomb}
-    linear = {}
-    for label, fm in (("low", f_max - coulomb), ("high", f_max + coulomb)):
-        if label == "high" and coulomb == 0.0:  # no friction to bracket: the same problem
-            linear["high"] = linear["low"]
-            continue
-        force, x2 = optimal_open_loop(A, B, C, s0, target, fm)
-        err = x2 - target
-        linear[label] = {
-            "force_limit_N": fm,
-            "rms_x2_error_mm": 1e3 * float(np.sqrt(np.mean(err**2))),
-            "max_x2_error_mm": 1e3 * float(np.max(np.abs(err))),
-            "force": force,
-        }
-    # Replay the optimum of the nominal force limit (the low bracket when there is Coulomb friction:
-    # the force that friction cannot make infeasible) open-loop in the nonlinear environment.
-    force = linear["low"]["force"]
-    errors = []
-    for k in range(force.size):
-        _, _, terminated, truncated, info = env.step(np.array([force[k] / opts.force_scale]))
-        errors.append(info["x2_error"])
-        if terminated or truncated:
-            break
-    e = np.asarray(errors)
-    out["nonlinear_replay"] = {
-        "rms_x2_error_mm": 1e3 * float(np.sqrt(np.mean(e**2))),
-        "max_x2_error_mm": 1e3 * float(np.max(np.abs(e))),
-        "steps": int(e.size),
-    }
-    out["linear"] = {k: {kk: vv for kk, vv in d.items() if kk != "force"} for k, d in linear.items()}
+def hold_defects(
+    model: Any, opts: Any, lin: ReferenceLinearization, q: np.ndarray, qdot: np.ndarray
+) -> np.ndarray:
+    """c_j (N − 1, 2k): where one period of the simulated plant (the env's integrator) takes the
+    reference state at t_j under the held input uᵃⁿ_j, as a deviation from the reference at
+    t_{j+1}: the reference's input varies over the period, the env's is held, and on an
+    unstable plant that O(h²) defect per step adds up over an open-loop episode. q, q̇ (N, n)."""
+    from ctc_gym.plant import Plant
+
+    sim = Plant(model, h=opts.h, alpha=opts.alpha, beta=opts.beta, substeps=opts.substeps)
+    out = np.zeros((q.shape[0] - 1, lin.x_ref.shape[1]))
+    for j in range(out.shape[0]):
+        sim.reset(q[j], qdot[j], project=False)
+        sim.step(lin.u_ref[j])
+        out[j] = lin.deviation(j + 1, sim.q, sim.qdot)
     return out
 
 
+def _coulomb_free(plant: Any, system: Any) -> tuple[Any, float]:
+    """The plant without its Coulomb friction, and that friction's force [N] (0: none)."""
+    name = system.friction.get("coulomb")
+    fc = plant.param(name) if name else 0.0
+    if not fc > 0:
+        return plant, 0.0
+    return type(plant)(**{**plant.as_dict(), name: 0.0}), fc
+
+
+def _friction_inputs(plant: Any, free: Any, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """The inputs u_c (l,) that cancel the plant's Coulomb friction at (q, q̇) (n,): H u_c ≈
+    −(Q_plant − Q_free) by least squares; ``ValueError`` if the friction does not act where an
+    input does (then it cannot be bracketed through the bounds)."""
+    dq = model_functions(plant).gen_force(q, v) - model_functions(free).gen_force(q, v)
+    H = model_functions(plant).input_matrix(q)
+    uc, *_ = np.linalg.lstsq(H, -dq, rcond=None)
+    if np.linalg.norm(H @ uc + dq) > 1e-9 * max(1.0, float(np.linalg.norm(dq))):
+        raise ValueError(f"{plant.name}: the Coulomb friction is not collocated with an input")
+    return uc
+
+
+def _replay(
+    env: gym.Env,
+    lin: ReferenceLinearization,
+    du: np.ndarray,
+    dx: np.ndarray,
+    bounds: tuple[np.ndarray, np.ndarray],
+    gains: np.ndarray | None,
+    friction: tuple[Any, Any] | None,
+) -> dict[str, Any]:
+    """Apply u_j = uᵃⁿ_j + δu*_j (− K_j (δx_j − δx*_j) with ``gains``) (+ the Coulomb friction's
+    compensation at the true rates, or at the optimum's, with ``friction``), clipped to the
+    bounds, in ``env`` from its reset (seed 0); δx* (N + 1, 2k) from δx_0. Returns the scores."""
+    opts = env.unwrapped.options
+    obs, info = env.reset(seed=0)
+    rec = EpisodeRecorder(opts.h, opts.plant_model, [q.name for q in opts.system.outputs])
+    rec.start(info)
+    lo, hi = bounds
+    terminated = False
+    for j in range(du.shape[0]):
+        u = lin.u_ref[j] + du[j]
+        x = lin.deviation(j, np.asarray(info["q"]), np.asarray(info["qdot"]))
+        if gains is not None:
+            u = u - gains[j] @ (x - dx[j])
+        if friction is not None:
+            part = Partition(lin.model, *lin.partitions[j], np.asarray(info["q"], dtype=np.float64))
+            xs = lin.x_ref[j] + (x if gains is not None else dx[j])
+            qs, vs = part.natural(xs)
+            u = u + _friction_inputs(friction[0], friction[1], qs, vs)
+        _, _, terminated, truncated, info = env.step(np.clip(u, lo, hi) / opts.force_scale)
+        rec.add(info)
+        if terminated or truncated:
+            break
+    m = rec.metrics()
+    key = "max_x2_error_mm" if "rms_x2_error_mm" in m else "max_output_error_mm"
+    return {
+        "rms_mm": float(primary(m)),
+        "max_mm": float(m[key]),
+        "steps": int(m["steps"]),
+        "completed": bool(not terminated and int(m["steps"]) == du.shape[0]),
+    }
+
+
+def scenario_limit(name: str) -> dict[str, Any]:
+    """The limit of one scenario (see the module docstring); errors in thousandths of the
+    outputs' unit (mm, or mrad for an angle), inputs in their units."""
+    kwargs = load_scenario(name)
+    env = gym.make(scenario_env_id(PLAIN_ID, kwargs), **kwargs)
+    opts = env.unwrapped.options
+    system = opts.system
+    lo, hi = input_bounds(opts)
+    if not (np.any(np.isfinite(opts.force_lower)) or np.any(np.isfinite(opts.force_upper))):
+        raise UsageError(f"scenario {name!r} declares no input limit: its open-loop floor is zero")
+    plant = opts.plant_model
+    free, fc = _coulomb_free(plant, system)
+    _, info = env.reset(seed=0)
+    traj = system.model.trajectory_from_dict(info["trajectory"])
+    t = traj.time_grid(opts.h)
+    N = t.size - 1
+    ref = free.analytical_reference(traj, t)
+    # the inputs that make the path a solution of the plant (its analytical force may leave out
+    # the plant's viscous friction)
+    u_ref, force_residual = inverse_dynamics_inputs(free, ref.q, ref.qdot, ref.qddot)
+    output = output_function(system, free)
+    lin = linearize_along(free, ref.q, ref.qdot, u_ref, opts.h, output=output, qddot=ref.qddot)
+    dx0 = lin.deviation(0, np.asarray(info["q"]), np.asarray(info["qdot"]))
+    defect = hold_defects(free, opts, lin, ref.q, ref.qdot)
+    out: dict[str, Any] = {
+        "scenario": name,
+        "system": system.name,
+        "lower": lo.tolist(),
+        "upper": hi.tolist(),
+        "coulomb": fc,
+        "reference_residual": lin.reference_residual,
+        "inverse_dynamics_residual": force_residual,
+        "initial_deviation": float(np.abs(dx0).max()),
+    }
+    width = np.zeros(plant.l)
+    friction = None
+    if fc > 0:
+        v_sat = np.full(plant.n, 1e3 * plant.param(system.friction["smoothing"]))  # tanh saturated
+        width = np.abs(_friction_inputs(plant, free, ref.q[0], v_sat))
+        friction = (plant, free)
+    linear: dict[str, Any] = {}
+    for label, sign in (("low", 1.0), ("high", -1.0)):
+        if label == "high" and fc == 0.0:  # no friction to bracket: the same problem
+            linear["high"] = linear["low"]
+            continue
+        lower = np.minimum(lo + sign * width, hi) - u_ref[:N]
+        upper = np.maximum(hi - sign * width, lo) - u_ref[:N]
+        du, dx = optimal_inputs(lin.A[:N], lin.B[:N], lin.C[1 : N + 1], dx0, lower, upper, offset=defect)
+        err = np.linalg.norm(np.einsum("jai,ji->ja", lin.C[1 : N + 1], dx), axis=1)
+        linear[label] = {
+            "lower": (lo + sign * width).tolist(),
+            "upper": (hi - sign * width).tolist(),
+            "rms_mm": 1e3 * float(np.sqrt(np.mean(err**2))),
+            "max_mm": 1e3 * float(np.max(err)),
+            "du": du,
+            "dx": np.vstack([dx0, dx]),
+        }
+    best = linear["low"]
+    scales = np.array([q.scale for q in system.outputs])
+    Q = stage_weights(lin, 1.0 / scales**2, 1.0)
+    K = tracking_gains(lin.A, lin.B, Q, STABILISER_R * np.eye(plant.l) / opts.force_scale**2)
+    replay = {
+        "open_loop": _replay(env, lin, best["du"], best["dx"], (lo, hi), None, friction),
+        "stabilised": _replay(env, lin, best["du"], best["dx"], (lo, hi), K, friction),
+    }
+    out["linear"] = {k: {kk: vv for kk, vv in d.items() if kk not in ("du", "dx")} for k, d in linear.items()}
+    out["replay"] = replay
+    out.update(_bracket(out))
+    return out
+
+
+def _bracket(row: dict[str, Any]) -> dict[str, Any]:
+    """The limit's bracket and a note. Where the best completed replay is within ``TIGHT`` of
+    the linear optimum (friction opposing) the linearisation holds along the optimum: the limit
+    lies between the linear optimum with the friction helping and that replay. Otherwise only
+    the replay is sound, as an upper bound."""
+    low, high = row["linear"]["low"]["rms_mm"], row["linear"]["high"]["rms_mm"]
+    done = [r["rms_mm"] for r in row["replay"].values() if r["completed"]]
+    if not done:
+        return {
+            "limit_lower_mm": None,
+            "limit_upper_mm": None,
+            "note": "no replay completes the episode: the linear optimum alone, not a bound",
+        }
+    upper = min(done)
+    if abs(upper - low) <= TIGHT * low:
+        note = f"linearisation holds: the replay is within {TIGHT:.0%} of the linear optimum"
+        return {"limit_lower_mm": min(high, upper), "limit_upper_mm": upper, "note": note}
+    if upper < low:
+        note = (
+            f"linearisation poor: the plant does better ({upper / low:.2g}x) than its linearisation "
+            "predicts; the linear optimum is no bound, the limit is only bounded above"
+        )
+    else:
+        note = (
+            f"linearisation poor: the replay is {upper / low:.2g}x the linear optimum; the limit is "
+            "only bounded above"
+        )
+    return {"limit_lower_mm": None, "limit_upper_mm": upper, "note": note}
+
+
 def limits_table(rows: list[dict[str, Any]]) -> str:
+    """The markdown table of :func:`scenario_limit` rows."""
+
+    def pair(d: dict[str, Any]) -> str:
+        return f"{d['rms_mm']:.3g} / {d['max_mm']:.3g}"
+
+    def replay(d: dict[str, Any]) -> str:
+        return pair(d) if d["completed"] else f"diverges (ended at step {d['steps']})"
+
+    def bounds(r: dict[str, Any]) -> str:
+        return ", ".join(f"[{a:.4g}, {b:.4g}]" for a, b in zip(r["lower"], r["upper"]))
+
     lines = [
-        "Physical limit: the best open-loop force-bounded input, knowing the true plant and the whole "
-        "path (RMS / max payload error x2 − x2ᵈ, mm)",
+        "Physical limit: the best open-loop input within the bounds, knowing the true plant and the "
+        "whole path (RMS / max of the scored output error, mm; mrad for the shaft's angle)",
         "",
-        "| scenario | F_max [N] | linear model, F_max − F_c | linear model, F_max + F_c | "
-        "replayed in the nonlinear plant |",
-        "|---|---|---|---|---|",
+        "| scenario | system | input bounds | linear optimum (F_c against / helping) | replayed open loop | "
+        "replayed stabilised | limit | note |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
-        lo, hi, nl = r["linear"]["low"], r["linear"]["high"], r["nonlinear_replay"]
+        lo, hi = r["linear"]["low"], r["linear"]["high"]
+        lin = pair(lo) if r["coulomb"] == 0 else f"{pair(lo)} / {pair(hi)}"
+        if r["limit_upper_mm"] is None:
+            limit = "—"
+        elif r["limit_lower_mm"] is None:
+            limit = f"≤ {r['limit_upper_mm']:.3g}"
+        else:
+            limit = f"{r['limit_lower_mm']:.3g} – {r['limit_upper_mm']:.3g}"
         lines.append(
-            f"| {r['scenario']} | {r['force_limit_N']:.4g} | {lo['rms_x2_error_mm']:.3g} / "
-            f"{lo['max_x2_error_mm']:.3g} | {hi['rms_x2_error_mm']:.3g} / {hi['max_x2_error_mm']:.3g} | "
-            f"{nl['rms_x2_error_mm']:.3g} / {nl['max_x2_error_mm']:.3g} |"
+            f"| {r['scenario']} | {r['system']} | {bounds(r)} | {lin} | {replay(r['replay']['open_loop'])} | "
+            f"{replay(r['replay']['stabilised'])} | {limit} | {r['note']} |"
         )
     return "\n".join(lines) + "\n"
 
@@ -151,16 +350,22 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument(
         "--scenarios",
-        default=",".join(DEFAULT_SCENARIOS),
-        help=f"comma-separated scenarios with a force limit (default {','.join(DEFAULT_SCENARIOS)})",
+        default=None,
+        help="comma-separated scenarios with an input limit (default: every bundled one)",
     )
     parser.add_argument("--out", default="results/limits", help="output folder")
     args = parser.parse_args(argv)
     try:
-        names = [s.strip() for s in args.scenarios.split(",") if s.strip()]
+        if args.scenarios is None:
+            names = saturated_scenarios()
+        else:
+            names = [s.strip() for s in args.scenarios.split(",") if s.strip()]
         if not names:
             raise UsageError("--scenarios: name at least one scenario")
-        rows = [scenario_limit(n) for n in names]
+        rows = []
+        for n in names:
+            rows.append(scenario_limit(n))
+            print(f"limits: {n} done", file=sys.stderr, flush=True)
     except UsageError as exc:
         print(f"limits: error: {exc}", file=sys.stderr)
         return 2

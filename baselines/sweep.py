@@ -39,7 +39,7 @@ from typing import Any
 import yaml
 
 from ctc_gym._io import atomic_write_text
-from ctc_gym.scoring import PRIMARY
+from ctc_gym.scoring import PRIMARY, primary
 
 from .common import HELD_OUT_SEED, ROOT, UsageError, load_scenario
 from .ship import FILES as SHIP_FILES
@@ -599,13 +599,13 @@ def baseline_scores(spec: dict[str, Any], out: Path) -> dict[str, dict[str, Any]
     if mpc_scen:
         with tempfile.TemporaryDirectory() as tmp:
             rows = evaluate(mpc_scen, ["mpc"], ev["episodes"], ev["seed"], Path(tmp), progress=False)
-        scores["mpc"] = {r["scenario"]: r["metrics"][PRIMARY]["mean"] for r in rows}
+        scores["mpc"] = {r["scenario"]: primary(r["metrics"])["mean"] for r in rows}
     for scen in spec["scenarios"]:
         kw = load_scenario(scen)
         fixed = not (kw.get("randomize_trajectory") or kw.get("randomize_plant"))
         if kw.get("force_limit") is not None and fixed and acts_on(MPCPolicy, kw):
             lim = scenario_limit(scen)["linear"]
-            scores["limit"][scen] = sorted([lim["high"]["rms_x2_error_mm"], lim["low"]["rms_x2_error_mm"]])
+            scores["limit"][scen] = sorted([lim["high"]["rms_mm"], lim["low"]["rms_mm"]])
     atomic_write_text(
         path,
         json.dumps({"evaluation": ev, "scenarios": list(spec["scenarios"]), "scores": scores}, indent=2)
