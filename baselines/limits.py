@@ -8,10 +8,12 @@ best open-loop input sequence for the whole episode within the bounds, knowing t
 (the scenario's simulated model, viscous friction included) and the whole path. The plant is
 linearised at every control instant of its own analytical reference (the reference the env
 scores against; :func:`~baselines.linear.linearize_along`) and discretised with a zero-order
-hold at h; the optimum minimises Σ_{j=1..N} |y_j − y_jᵈ|² (the scored outputs, unweighted: the
-primary score of the evaluation) from the plant's initial state, subject to lo ≤ u_j ≤ hi (the
-declared limits within the action range ±force_scale); the QP is sparse and solved by OSQP with
-solution polishing (:func:`optimal_inputs`).
+hold at h; the optimum minimises Σ_{j=1..N} |y_j − y_jᵈ|² over the system's declared outputs y
+(unweighted: the metric ``rms_output_error_mm``, the norm of the output errors, which is the
+primary score x2 − x2ᵈ on the cart-pole) from the plant's initial state, subject to
+lo ≤ u_j ≤ hi (the declared limits within the action range ±force_scale); the QP is sparse and
+solved by OSQP with solution polishing (:func:`optimal_inputs`). Every score here is that
+metric, in thousandths of the outputs' unit (mm; mrad for the shaft's rotor angle).
 
 The optimum is then replayed in the nonlinear environment, which scores it like any policy, in
 two ways: open loop, and stabilised, u_j = u*_j − K_j (x_j − x*_j) clipped to the bounds, with
@@ -46,7 +48,7 @@ import gymnasium as gym
 import numpy as np
 
 from ctc_gym._io import atomic_write_text
-from ctc_gym.scoring import EpisodeRecorder, primary
+from ctc_gym.scoring import PRIMARY_ANY, EpisodeRecorder
 
 from .common import PLAIN_ID, UsageError, load_scenario, scenario_env_id, scenario_names
 from .linear import (
@@ -64,6 +66,8 @@ TIGHT = 0.10
 #: The stabilised replay's input weight per (input / force_scale)², the generic LQR's: gentle
 #: gains, since the optimum rides its bounds and a clipped correction only acts one way.
 STABILISER_R = 100.0
+#: The most sequential-linearisation iterations from the best replay.
+REFINE = 3
 
 
 def saturated_scenarios() -> list[str]:
@@ -176,11 +180,13 @@ def _replay(
     compensation at the true rates, or at the optimum's, with ``friction``), clipped to the
     bounds, in ``env`` from its reset (seed 0); δx* (N + 1, 2k) from δx_0. Returns the scores."""
     opts = env.unwrapped.options
+    names = [q.name for q in opts.system.outputs]
     obs, info = env.reset(seed=0)
-    rec = EpisodeRecorder(opts.h, opts.plant_model, [q.name for q in opts.system.outputs])
+    rec = EpisodeRecorder(opts.h, opts.plant_model, names)
     rec.start(info)
     lo, hi = bounds
     terminated = False
+    path = {"q": [info["q"]], "qdot": [info["qdot"]], "u": [], "error": [[info[f"{n}_error"] for n in names]]}
     for j in range(du.shape[0]):
         u = lin.u_ref[j] + du[j]
         x = lin.deviation(j, np.asarray(info["q"]), np.asarray(info["qdot"]))
@@ -193,21 +199,77 @@ def _replay(
             u = u + _friction_inputs(friction[0], friction[1], qs, vs)
         _, _, terminated, truncated, info = env.step(np.clip(u, lo, hi) / opts.force_scale)
         rec.add(info)
+        for key, value in (("q", info["q"]), ("qdot", info["qdot"]), ("u", info["force_applied"])):
+            path[key].append(value)
+        path["error"].append([info[f"{n}_error"] for n in names])
         if terminated or truncated:
             break
     m = rec.metrics()
-    key = "max_x2_error_mm" if "rms_x2_error_mm" in m else "max_output_error_mm"
-    return {
-        "rms_mm": float(primary(m)),
-        "max_mm": float(m[key]),
+    return {  # the norm of the output errors: what the QP minimises (= x2's error on the cart-pole)
+        "rms_mm": float(m[PRIMARY_ANY]),
+        "max_mm": float(m["max_output_error_mm"]),
         "steps": int(m["steps"]),
         "completed": bool(not terminated and int(m["steps"]) == du.shape[0]),
+        "path": {
+            "q": np.asarray(path["q"], dtype=np.float64),
+            "qdot": np.asarray(path["qdot"], dtype=np.float64),
+            "u": np.asarray(path["u"], dtype=np.float64).reshape(-1, opts.nominal.l),
+            "error": np.asarray(path["error"], dtype=np.float64).reshape(-1, len(names)),
+        },
     }
 
 
-def scenario_limit(name: str) -> dict[str, Any]:
+def _refine(
+    env: gym.Env, model: Any, start: dict[str, Any], bounds: tuple[np.ndarray, np.ndarray], iterations: int
+) -> tuple[dict[str, Any] | None, list[dict[str, float]]]:
+    """Sequential linearisation from a completed replay: linearise ``model`` along the path the
+    plant took, solve the QP for the best change of its inputs within the bounds (the target: the
+    path's own output errors, cancelled), replay that stabilised about the new prediction, and
+    keep it if it scores better; at most ``iterations`` times, stopping when the gain is below
+    1 %. Returns the best replay (None if none improved) and one record per iteration: the
+    prediction of the QP and what the replay scored [mm]."""
+    opts = env.unwrapped.options
+    system = opts.system
+    lo, hi = bounds
+    scales = np.array([q.scale for q in system.outputs])
+    best, history = None, []
+    current = start
+    for _ in range(iterations):
+        p = current["path"]
+        N = p["u"].shape[0]
+        u = np.vstack([p["u"], p["u"][-1:]])
+        lin = linearize_along(model, p["q"], p["qdot"], u, opts.h, output=output_function(system, model))
+        defect = hold_defects(model, opts, lin, p["q"], p["qdot"])
+        err = p["error"]
+        du, dx = optimal_inputs(
+            lin.A[:N],
+            lin.B[:N],
+            lin.C[1:],
+            np.zeros(lin.x_ref.shape[1]),
+            lo - p["u"],
+            hi - p["u"],
+            target=-err[1:],
+            offset=defect,
+        )
+        predicted = err[1:] + np.einsum("jai,ji->ja", lin.C[1:], dx)
+        pred_mm = 1e3 * float(np.sqrt(np.mean(np.sum(predicted**2, axis=1))))
+        Q = stage_weights(lin, 1.0 / scales**2, 1.0)
+        K = tracking_gains(lin.A, lin.B, Q, STABILISER_R * np.eye(model.l) / opts.force_scale**2)
+        dx_full = np.vstack([np.zeros(lin.x_ref.shape[1]), dx])
+        trial = _replay(env, lin, du, dx_full, bounds, K, None)
+        history.append(
+            {"predicted_mm": pred_mm, "replayed_mm": trial["rms_mm"], "completed": trial["completed"]}
+        )
+        if not trial["completed"] or trial["rms_mm"] >= 0.99 * current["rms_mm"]:
+            break
+        best = current = trial
+    return best, history
+
+
+def scenario_limit(name: str, refine: int = REFINE) -> dict[str, Any]:
     """The limit of one scenario (see the module docstring); errors in thousandths of the
-    outputs' unit (mm, or mrad for an angle), inputs in their units."""
+    outputs' unit (mm, or mrad for an angle), inputs in their units. ``refine``: the most
+    sequential-linearisation iterations from the best replay (:func:`_refine`; 0: none)."""
     kwargs = load_scenario(name)
     env = gym.make(scenario_env_id(PLAIN_ID, kwargs), **kwargs)
     opts = env.unwrapped.options
@@ -270,8 +332,15 @@ def scenario_limit(name: str) -> dict[str, Any]:
         "open_loop": _replay(env, lin, best["du"], best["dx"], (lo, hi), None, friction),
         "stabilised": _replay(env, lin, best["du"], best["dx"], (lo, hi), K, friction),
     }
+    done = [r for r in replay.values() if r["completed"]]
+    out["refinement"] = []
+    if refine and done and friction is None:  # with Coulomb friction the bracket stands as it is
+        start = min(done, key=lambda r: r["rms_mm"])
+        refined, out["refinement"] = _refine(env, free, start, (lo, hi), refine)
+        if refined is not None:
+            replay["refined"] = refined
     out["linear"] = {k: {kk: vv for kk, vv in d.items() if kk not in ("du", "dx")} for k, d in linear.items()}
-    out["replay"] = replay
+    out["replay"] = {k: {kk: vv for kk, vv in r.items() if kk != "path"} for k, r in replay.items()}
     out.update(_bracket(out))
     return out
 
@@ -280,7 +349,7 @@ def _bracket(row: dict[str, Any]) -> dict[str, Any]:
     """The limit's bracket and a note. Where the best completed replay is within ``TIGHT`` of
     the linear optimum (friction opposing) the linearisation holds along the optimum: the limit
     lies between the linear optimum with the friction helping and that replay. Otherwise only
-    the replay is sound, as an upper bound."""
+    the best replay is sound, as an upper bound."""
     low, high = row["linear"]["low"]["rms_mm"], row["linear"]["high"]["rms_mm"]
     done = [r["rms_mm"] for r in row["replay"].values() if r["completed"]]
     if not done:
@@ -291,17 +360,24 @@ def _bracket(row: dict[str, Any]) -> dict[str, Any]:
         }
     upper = min(done)
     if abs(upper - low) <= TIGHT * low:
-        note = f"linearisation holds: the replay is within {TIGHT:.0%} of the linear optimum"
+        note = f"linearisation holds: a replay is within {TIGHT:.0%} of the linear optimum"
         return {"limit_lower_mm": min(high, upper), "limit_upper_mm": upper, "note": note}
     if upper < low:
         note = (
             f"linearisation poor: the plant does better ({upper / low:.2g}x) than its linearisation "
-            "predicts; the linear optimum is no bound, the limit is only bounded above"
+            "along the reference predicts; the linear optimum is no bound, the limit only bounded above"
         )
     else:
         note = (
-            f"linearisation poor: the replay is {upper / low:.2g}x the linear optimum; the limit is "
-            "only bounded above"
+            f"linearisation poor: the best replay is {upper / low:.2g}x the linear optimum; the limit "
+            "is only bounded above"
+        )
+    steps = row.get("refinement", [])
+    if steps:
+        last = steps[-1]
+        note += (
+            f"; sequential linearisation: {len(steps)} step(s), the last QP predicted "
+            f"{last['predicted_mm']:.3g}, its replay scored {last['replayed_mm']:.3g}"
         )
     return {"limit_lower_mm": None, "limit_upper_mm": upper, "note": note}
 
@@ -323,8 +399,8 @@ def limits_table(rows: list[dict[str, Any]]) -> str:
         "whole path (RMS / max of the scored output error, mm; mrad for the shaft's angle)",
         "",
         "| scenario | system | input bounds | linear optimum (F_c against / helping) | replayed open loop | "
-        "replayed stabilised | limit | note |",
-        "|---|---|---|---|---|---|---|---|",
+        "replayed stabilised | refined | limit | note |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     for r in rows:
         lo, hi = r["linear"]["low"], r["linear"]["high"]
@@ -337,7 +413,8 @@ def limits_table(rows: list[dict[str, Any]]) -> str:
             limit = f"{r['limit_lower_mm']:.3g} – {r['limit_upper_mm']:.3g}"
         lines.append(
             f"| {r['scenario']} | {r['system']} | {bounds(r)} | {lin} | {replay(r['replay']['open_loop'])} | "
-            f"{replay(r['replay']['stabilised'])} | {limit} | {r['note']} |"
+            f"{replay(r['replay']['stabilised'])} | "
+            f"{replay(r['replay']['refined']) if 'refined' in r['replay'] else '—'} | {limit} | {r['note']} |"
         )
     return "\n".join(lines) + "\n"
 

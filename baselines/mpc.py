@@ -278,6 +278,14 @@ class MPCPolicy:
     asymmetric ones included, e.g. a rotor's [0, T_max]) within the action range ±force_scale
     (:func:`input_bounds`): hard constraints at every step of the horizon.
 
+    Solver: OSQP to ``eps`` (absolute and relative, default 1e-3) from ``rho`` (default 10, on
+    the scaled problem), at most ``max_iter`` iterations, then, where a bound is active, solution
+    polishing (the guessed active set's KKT system solved exactly; measured: the polished first
+    input within 1e-6 N of an exact bounded least-squares solution on the quadrotor, where 1e-7
+    without polishing took 4000 iterations). The weights: ``q_out`` (per output error over its
+    scale, squared), ``q_rate`` [s²/m²], ``r`` (per input over force_scale, squared); on the
+    cart-pole the defaults are the cart-pole-only MPC's (1e4 m⁻² on x2, 1e-2 N⁻²).
+
     It uses what the computed-torque controller has: the measured state in the observation, the
     nominal model, the input limits and the episode's path (from ``info["trajectory"]`` at reset,
     :meth:`on_reset`). It does not know the true plant. ``solve_times`` collects the wall time
@@ -304,7 +312,7 @@ class MPCPolicy:
         r: float = 1.0,
         eps: float = 1e-3,
         rho: float = 10.0,
-        max_iter: int = 4000,
+        max_iter: int = 1000,
     ) -> None:
         base = getattr(env, "unwrapped", env)
         opts = getattr(base, "options", None)

@@ -14,7 +14,7 @@ import pytest
 
 pytest.importorskip("osqp")
 
-from baselines.limits import hold_defects, optimal_inputs  # noqa: E402
+from baselines.limits import _bracket, hold_defects, optimal_inputs  # noqa: E402
 from baselines.linear import (  # noqa: E402
     Partition,
     linearize_along,
@@ -316,3 +316,21 @@ def test_stage_weights_divide_each_output_by_its_scale():
     Q = stage_weights(lin, 1.0 / scales**2, q_rate=0.0)
     dx = np.linalg.lstsq(lin.C[1], scales * np.eye(model.l)[4], rcond=None)[0]  # zB off by its scale
     assert dx @ Q[1] @ dx == pytest.approx(1.0, rel=1e-9)
+
+
+def test_the_limit_is_bracketed_only_where_the_linearisation_holds():
+    def row(low: float, high: float, replays: list[tuple[float, bool]]) -> dict:
+        return {
+            "linear": {"low": {"rms_mm": low}, "high": {"rms_mm": high}},
+            "replay": {f"r{i}": {"rms_mm": v, "completed": c} for i, (v, c) in enumerate(replays)},
+        }
+
+    holds = _bracket(row(10.0, 8.0, [(10.5, True), (30.0, True)]))
+    assert (holds["limit_lower_mm"], holds["limit_upper_mm"]) == (8.0, 10.5)
+    worse = _bracket(row(10.0, 10.0, [(15.0, True), (9.0, False)]))  # a diverged replay is no bound
+    assert (worse["limit_lower_mm"], worse["limit_upper_mm"]) == (None, 15.0)
+    assert "poor" in worse["note"]
+    better = _bracket(row(10.0, 10.0, [(6.0, True)]))  # the plant beats its linearisation
+    assert (better["limit_lower_mm"], better["limit_upper_mm"]) == (None, 6.0)
+    none = _bracket(row(10.0, 10.0, [(1.0, False)]))
+    assert none["limit_upper_mm"] is None and "not a bound" in none["note"]

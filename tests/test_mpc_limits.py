@@ -52,7 +52,7 @@ def test_open_loop_optimum_matches_bounded_least_squares():
 
 
 def test_paper_saturated_limit_is_the_known_floor():
-    row = scenario_limit("paper_saturated")
+    row = scenario_limit("paper_saturated", refine=0)
     # an independent clairvoyant optimisation gave 8.38 mm RMS on this scenario
     assert row["linear"]["low"]["rms_mm"] == pytest.approx(8.38, abs=0.01)
     assert row["replay"]["open_loop"]["rms_mm"] == pytest.approx(8.38, abs=0.05)
