@@ -5,8 +5,9 @@
 
 With no arguments: every scenario in ctc_gym/configs/scenarios/, the baselines ``zero`` (no force) and
 ``ctc`` (the paper's controller), ``lqr`` (LQR tracking of the analytical trajectory, see
-baselines/lqr.py), ``mpc`` (linear MPC with the path previewed and the force limit as a hard
-constraint, see baselines/mpc.py; its solve time per step is reported) and every shipped agent
+baselines/lqr.py), ``mpc`` (linear time-varying MPC on every system, with the path previewed
+and the input limits as hard constraints, see baselines/mpc.py; its solve time per step is
+reported) and every shipped agent
 in baselines/models/, on held-out seeds
 (S = 100000 upwards: never used in training or model selection). Writes DIR/results.json,
 DIR/results.md (scenario × policy tables of the primary score, RMS x2 error in mm, and of the

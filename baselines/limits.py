@@ -225,8 +225,8 @@ def _refine(
     """Sequential linearisation from a completed replay: linearise ``model`` along the path the
     plant took, solve the QP for the best change of its inputs within the bounds (the target: the
     path's own output errors, cancelled), replay that stabilised about the new prediction, and
-    keep it if it scores better; at most ``iterations`` times, stopping when the gain is below
-    1 %. Returns the best replay (None if none improved) and one record per iteration: the
+    keep it if it scores better; at most ``iterations`` times, stopping at the first step that
+    gains less than 1 %. Returns the best replay (None if none improved) and one record per iteration: the
     prediction of the QP and what the replay scored [mm]."""
     opts = env.unwrapped.options
     system = opts.system
@@ -260,9 +260,12 @@ def _refine(
         history.append(
             {"predicted_mm": pred_mm, "replayed_mm": trial["rms_mm"], "completed": trial["completed"]}
         )
-        if not trial["completed"] or trial["rms_mm"] >= 0.99 * current["rms_mm"]:
+        if not trial["completed"] or trial["rms_mm"] >= current["rms_mm"]:
             break
+        gain = 1.0 - trial["rms_mm"] / current["rms_mm"]
         best = current = trial
+        if gain < 0.01:
+            break
     return best, history
 
 
