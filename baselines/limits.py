@@ -18,12 +18,15 @@ metric, in thousandths of the outputs' unit (mm; mrad for the shaft's rotor angl
 The optimum is then replayed in the nonlinear environment, which scores it like any policy, in
 two ways: open loop, and stabilised, u_j = u*_j − K_j (x_j − x*_j) clipped to the bounds, with
 K_j the finite-horizon LQR gains along the same linearisation and x_j the true state (it is
-clairvoyant too). Both replays are inputs within the bounds, so each score that completes the
-episode is an *upper bound* of the true limit. The linear optimum is the limit of the
-linearised problem: where a replay reaches it within ``TIGHT`` (10 %) the linearisation holds
-along the optimum and the limit is bracketed between the linear optimum and that replay; where
-not (a replay far above it, or diverging), only the replay's upper bound is sound, and the
-table says so.
+clairvoyant too); then, without Coulomb friction, up to ``REFINE`` steps of sequential
+linearisation start from the better one (linearise along the path the plant took, solve the QP
+for the best change of its inputs, replay that stabilised; kept while it improves). Every
+replay is an input sequence within the bounds, so each score that completes the episode is an
+*upper bound* of the true limit. The linear optimum is the limit of the linearised problem:
+where a replay reaches it within ``TIGHT`` (10 %) the linearisation holds along the optimum and
+the limit is bracketed between the linear optimum (the lower of the friction's bracket) and
+the best replay; where not (a replay far from it, or diverging), only the best replay's upper
+bound is sound, and the table says so. Neither is a proof of a lower bound.
 
 Coulomb friction F_c is not linear (its tanh is linearised to a wall of damping at rest): it is
 left out of the linear model and bracketed, as on the cart-pole, by solving with the bounds

@@ -110,11 +110,8 @@ class BlockQP:
         self.Gam, self.K = Gam, K
         self.W = np.swapaxes(T, 1, 2) @ W @ T
         self.W = 0.5 * (self.W + np.swapaxes(self.W, 1, 2))
-        self._U = np.ascontiguousarray(T[:, None, nx:, :])  # the box rows: v = [−K, I] [ξ; w]
         nv = blocks * nu
         self.num_vars = nv
-        self.num_rows = nv
-        self._steps = np.ones(blocks, dtype=np.int64)
         # P_index, A_index: the entries of P's upper triangle and of G in OSQP's CSC order
         rows, cols = np.triu_indices(nv)
         order = np.lexsort((rows, cols))  # CSC: column by column, rows ascending
@@ -135,29 +132,28 @@ class BlockQP:
         P (nb l, nb l), q (nb l,), and the block inputs v = G w + g, G (nb l, nb l) (lower block
         triangular, identity diagonal), g (nb l,)."""
         idx = s0 + self.block * np.arange(self.blocks)
-        P = np.empty((self.num_vars, self.num_vars))
-        q = np.empty(self.num_vars)
-        G = np.empty((self.num_rows, self.num_vars))
-        g = np.empty(self.num_rows)
+        nv = self.num_vars
+        P, G = np.empty((nv, nv)), np.empty((nv, nv))
+        q, g = np.empty(nv), np.empty(nv)
         x0 = np.asarray(x0, dtype=np.float64)
-        _condense(self.Phi[idx], self.Gam[idx], self.W[idx], self._U[idx], self._steps, x0, P, q, G, g)
+        _condense(self.Phi[idx], self.Gam[idx], self.W[idx], self.K[idx], x0, P, q, G, g)
         return P, q, G, g
 
     def matrices(self, s0: int, x0: np.ndarray) -> tuple[np.ndarray, ...]:
         """OSQP's data of the horizon from instant s0 and δx_0 = x0 (2k,): the CSC data of P's
-        upper triangle, q, the CSC data of the bound rows' matrix G, and their offsets g."""
+        upper triangle, q, the CSC data of the box rows' matrix G, and their offsets g."""
         P, q, G, g = self.condensed(s0, x0)
         return P[self.P_index], q, G[self.A_index], g
 
     def csc(self, Px: np.ndarray, Ax: np.ndarray) -> tuple[Any, Any]:
-        """P's upper triangle and the bound rows' matrix as scipy CSC matrices with the data
+        """P's upper triangle and the box rows' matrix G as scipy CSC matrices with the data
         ``Px``, ``Ax`` (the fixed patterns :meth:`matrices` fills)."""
         import scipy.sparse as sp
 
         out = []
         for data, idx, shape in (
             (Px, self.P_index, (self.num_vars, self.num_vars)),
-            (Ax, self.A_index, (self.num_rows, self.num_vars)),
+            (Ax, self.A_index, (self.num_vars, self.num_vars)),
         ):
             m = sp.csc_matrix((np.ones(data.size), idx), shape=shape)
             m.sort_indices()
@@ -167,12 +163,11 @@ class BlockQP:
 
 
 @njit(cache=True)
-def _condense(Phi, Gam, W, Ub, steps, x0, P, q, G, g):  # pragma: no cover - compiled
+def _condense(Phi, Gam, W, K, x0, P, q, G, g):  # pragma: no cover - compiled
     """:meth:`BlockQP.condensed`'s recursions, as loops (the blocks are small and many): Phi
-    (nb, nx, nx), Gam (nb, nx, nu), W (nb, nx + nu, nx + nu), Ub (nb, b, nu, nx + nu) (the
-    blocks' inputs U_r), steps (nb,) (how many of each block's first steps are bounded), x0
-    (nx,); writes P (nb nu, nb nu), q (nb nu,) (2× the Hessian and 2× the gradient at v = 0 of
-    the cost), G, g (the bound rows, block by block, step by step, input by input)."""
+    (nb, nx, nx), Gam (nb, nx, nu), W (nb, nx + nu, nx + nu), K (nb, nu, nx) at the block
+    starts, x0 (nx,); writes P (nb nu, nb nu) and q (nb nu,) (2× the Hessian and 2× the gradient
+    at w = 0 of the cost), G (nb nu, nb nu) and g (nb nu,) (the block inputs v = G w + g)."""
     nb, nx, _ = Phi.shape
     nu = Gam.shape[2]
     lam = np.zeros((nx, nx))  # Λ_{i+1}
@@ -185,11 +180,10 @@ def _condense(Phi, Gam, W, Ub, steps, x0, P, q, G, g):  # pragma: no cover - com
         if i > 0:
             lam = W[i, :nx, :nx] + Phi[i].T @ (lam @ Phi[i])
     nv = nb * nu
-    Gs = np.zeros((nx, nv))  # ξ_i = psi + Gs v
+    Gs = np.zeros((nx, nv))  # ξ_i = psi + Gs w
     psi = x0.copy()
     P[:, :] = 0.0
     G[:, :] = 0.0
-    row = 0
     for i in range(nb):
         r0 = i * nu
         for a in range(nu):
@@ -205,20 +199,17 @@ def _condense(Phi, Gam, W, Ub, steps, x0, P, q, G, g):  # pragma: no cover - com
             for e in range(nx):
                 acc += D[i, a, e] * psi[e]
             q[r0 + a] = 2.0 * acc
-        for r in range(steps[i]):  # δu_{s_i + r} = U_r [ξ_i; v_i]
-            for a in range(nu):
+            # v_i = w_i − K ξ_i
+            acc = 0.0
+            for e in range(nx):
+                acc -= K[i, a, e] * psi[e]
+            g[r0 + a] = acc
+            for c in range(r0):
                 acc = 0.0
                 for e in range(nx):
-                    acc += Ub[i, r, a, e] * psi[e]
-                g[row] = acc
-                for c in range(r0):
-                    acc = 0.0
-                    for e in range(nx):
-                        acc += Ub[i, r, a, e] * Gs[e, c]
-                    G[row, c] = acc
-                for c in range(nu):
-                    G[row, r0 + c] = Ub[i, r, a, nx + c]
-                row += 1
+                    acc -= K[i, a, e] * Gs[e, c]
+                G[r0 + a, c] = acc
+            G[r0 + a, r0 + a] = 1.0
         if i + 1 < nb:
             width = r0 + nu
             Gs[:, :width] = Phi[i] @ Gs[:, :width].copy()
