@@ -604,7 +604,7 @@ def baseline_scores(spec: dict[str, Any], out: Path) -> dict[str, dict[str, Any]
         kw = load_scenario(scen)
         fixed = not (kw.get("randomize_trajectory") or kw.get("randomize_plant"))
         if kw.get("force_limit") is not None and fixed and acts_on(MPCPolicy, kw):
-            lim = scenario_limit(scen)["linear"]
+            lim = scenario_limit(scen, refine=0)["linear"]
             scores["limit"][scen] = sorted([lim["high"]["rms_mm"], lim["low"]["rms_mm"]])
     atomic_write_text(
         path,
