@@ -606,8 +606,8 @@ def baseline_scores(spec: dict[str, Any], out: Path) -> dict[str, dict[str, Any]
         kw = load_scenario(scen)
         fixed = not (kw.get("randomize_trajectory") or kw.get("randomize_plant"))
         if kw.get("force_limit") is not None and fixed and acts_on(MPCPolicy, kw):
-            lim = scenario_limit(scen)["linear"]
-            scores["limit"][scen] = sorted([lim["high"]["rms_x2_error_mm"], lim["low"]["rms_x2_error_mm"]])
+            lim = scenario_limit(scen, refine=0)["linear"]
+            scores["limit"][scen] = sorted([lim["high"]["rms"], lim["low"]["rms"]])
     atomic_write_text(
         path,
         json.dumps({"evaluation": ev, "scenarios": list(spec["scenarios"]), "scores": scores}, indent=2)
