@@ -56,8 +56,9 @@ def test_paper_saturated_limit_is_the_known_floor():
     # an independent clairvoyant optimisation gave 8.38 mm RMS on this scenario
     assert row["linear"]["low"]["rms"] == pytest.approx(8.38, abs=0.01)
     assert row["replay"]["open_loop"]["rms"] == pytest.approx(8.38, abs=0.05)
-    assert row["limit_lower_mm"] == pytest.approx(8.38, abs=0.01)
-    assert row["limit_upper_mm"] == pytest.approx(8.38, abs=0.05)
+    assert row["limit_lower"] == pytest.approx(8.38, abs=0.01)
+    assert row["limit_upper"] == pytest.approx(8.38, abs=0.05)
+    assert row["unit"] == "mm"
 
 
 def _run(scenario: str, policy) -> dict:
