@@ -210,3 +210,74 @@ def test_the_training_scenario_is_bundled_with_the_documented_ranges():
     assert r["sensor_noise"] == {"position": [0.0, 0.001], "velocity": [0.0, 0.01]}
     assert kw["randomize_trajectory"] == configs.scenario("random_moves")["randomize_trajectory"]
     gym.make(RESIDUAL, **kw).reset(seed=0)
+
+
+def test_a_scale_keeps_the_shape_of_asymmetric_bounds_and_the_kernel_clips_to_them():
+    """``force_limit.scale`` draws one factor s per episode and bounds the input to
+    [s·lower, s·upper] of the fixed (here asymmetric) limit: the info reports the pair, and the
+    applied force under a large push stays inside it, reaching the scaled bound."""
+    fixed = {"lower": [-0.3], "upper": [0.6]}
+    env = gym.make(
+        RESIDUAL, force_limit=fixed, randomize_plant={"force_limit": {"scale": [0.5, 2.0]}}, **SHORT
+    )
+    factors = set()
+    for seed in range(4):
+        _, info = env.reset(seed=seed)
+        lim = info["plant"]["force_limit"]
+        lo, hi = lim["lower"][0], lim["upper"][0]
+        s = hi / 0.6
+        assert 0.5 <= s <= 2.0 and lo == pytest.approx(-0.3 * s, rel=1e-12)
+        factors.add(round(s, 9))
+        applied = []
+        for _ in range(30):
+            _, _, term, trunc, info = env.step(np.array([1.0], dtype=np.float32))  # push up
+            applied.append(float(np.ravel(info["force_applied"])[0]))
+            if term or trunc:
+                break
+        assert max(applied) == pytest.approx(hi, rel=1e-12)  # the kernel clips to the scaled bound
+        assert min(applied) >= lo
+    assert len(factors) == 4  # a new factor every episode
+
+
+@pytest.mark.parametrize(
+    "kwargs, field",
+    [
+        ({"randomize_plant": {"force_limit": {"scale": [0.5, 2.0]}}}, "give a finite force_limit"),
+        (
+            {
+                "force_limit": 0.5,
+                "randomize_plant": {"force_limit": {"scale": [0.5, 2.0], "range": [0.3, 1]}},
+            },
+            "not both",
+        ),
+        (
+            {"force_limit": 0.5, "randomize_plant": {"force_limit": {"scale": [0.0, 2.0]}}},
+            "force_limit.scale[0]",
+        ),
+        (
+            {"force_limit": 0.5, "randomize_plant": {"force_limit": {"scale": [2.0, 1.0]}}},
+            "force_limit.scale",
+        ),
+    ],
+)
+def test_bad_scales_are_refused_naming_the_field(kwargs, field):
+    with pytest.raises(ValueError) as err:
+        gym.make(RESIDUAL, **kwargs)
+    assert field in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize("system", ["crane_hoist", "uav", "elastic_shaft", "acroboter"])
+def test_every_system_has_a_randomized_scenario_that_draws_its_declared_parameters(system):
+    from baselines.common import RESIDUAL_ID, load_scenario, scenario_env_id
+
+    stem = {"crane_hoist": "crane", "elastic_shaft": "shaft"}.get(system, system)
+    kw = load_scenario(f"{stem}_randomized")
+    assert kw["system"] == system
+    env = gym.make(scenario_env_id(RESIDUAL_ID, kw), **kw)
+    names = [n for n in kw["randomize_plant"] if n in env.unwrapped.options.nominal.param_names]
+    assert names
+    draws = [env.reset(seed=s)[1]["plant"] for s in range(4)]
+    for n in names:
+        lo, hi = kw["randomize_plant"][n]
+        values = {d[n] for d in draws}
+        assert len(values) == 4 and all(lo <= v <= hi for v in values), n

@@ -371,6 +371,9 @@ class SimBatch:
         lim = [None if not np.isfinite(x) else float(x) for x in d["force_limit"]]
         out: dict[str, Any] = dict(d["model"].as_dict())
         out["force_limit"] = lim[0] if len(lim) == 1 else lim
+        lo_hi = d.get("bounds")
+        if lo_hi is not None and not np.array_equal(-lo_hi[0], lo_hi[1]):  # asymmetric: as the kwarg
+            out["force_limit"] = {"lower": lo_hi[0].tolist(), "upper": lo_hi[1].tolist()}
         out["actuator_delay_steps"] = int(d["delay"])
         out["sensor_noise_position"], out["sensor_noise_velocity"] = (float(x) for x in d["noise"])
         return out

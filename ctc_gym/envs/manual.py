@@ -195,9 +195,12 @@ def manual(system: System, residual: bool) -> str:
         "| `actuator_delay_steps` | 0 | the input commanded at step k is applied at step k + delay |",
         "| `sensor_noise` | `{}` | `{position, velocity}`: std of Gaussian noise on the measured q, q̇ |",
         "| `randomize_plant` | `None` | ranges drawn per reset: `{<model parameter>: [lo, hi], "
-        "force_limit: {range: [lo, hi], unbounded_probability: p}, actuator_delay_steps: [k, ...], "
+        "force_limit: {range: [lo, hi] or scale: [lo, hi], unbounded_probability: p}, "
+        "actuator_delay_steps: [k, ...], "
         "sensor_noise: {position: [lo, hi], velocity: [lo, hi]}, nominal_probability: p}` "
-        "(p: the probability of an episode with the fixed plant, nothing drawn) |",
+        "(p: the probability of an episode with the fixed plant, nothing drawn; `range`: the same "
+        "limit on every input, `scale`: a factor on the fixed `force_limit` bounds, asymmetric ones "
+        "included) |",
         "| `reward_weights` | `{tracking: 1, swing: 0.1, effort: 0.01}` | see Rewards |",
         f"| `preview_steps`, `preview_dt` | {opts.preview_offsets.size}, {opts.preview_dt:g} s | "
         "the path preview |",

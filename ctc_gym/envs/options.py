@@ -56,6 +56,7 @@ MAX_EPISODE_STEPS = 100_000  #: control steps per episode (duration / h)
 # checked by _setting().
 FORCE_RANGE = schema.bounds("plant.force_limit")  #: force_limit, force_scale, residual_scale [N]
 MAX_DELAY_STEPS = 1000  #: actuator_delay_steps
+LIMIT_SCALE_RANGE = (1e-3, 1e3)  #: randomize_plant.force_limit.scale: a factor on the fixed bounds
 MAX_PREVIEW_STEPS = 1000  #: preview_steps
 MAX_OBSERVATION_FILTERS = 4  #: observation_filters: at most this many time constants
 FILTER_TAU_MAX = 100.0  #: observation_filters: time constants in [controller.h, this] [s]
@@ -94,6 +95,8 @@ class PlantRandomization:
 
     ``params``: (name, low, high) per model parameter drawn uniformly; ``force_limit``: (low,
     high) [N] of a uniform limit (every input the same) or None (the fixed ``force_limit``);
+    ``limit_scale``: (low, high) of a uniform factor on the env's fixed bounds (``force_lower``,
+    ``force_upper``: asymmetric and per-input bounds keep their shape) or None;
     ``unbounded_probability``: the probability of no limit at all; ``delays``: the actuator
     delays [steps] drawn with equal probability, or None (the fixed one); ``noise_position``,
     ``noise_velocity``: (low, high) of the sensor-noise standard deviations [m, m/s], or None;
@@ -108,6 +111,7 @@ class PlantRandomization:
     noise_position: tuple[float, float] | None
     noise_velocity: tuple[float, float] | None
     nominal_probability: float = 0.0
+    limit_scale: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -371,7 +375,9 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         ),
         render_mode=render_mode,
         action_dtype=_action_dtype(kwargs.get("action_dtype", "float64")),
-        randomize_plant=parse_plant_randomization(kwargs.get("randomize_plant"), cls, plant_model.as_dict()),
+        randomize_plant=parse_plant_randomization(
+            kwargs.get("randomize_plant"), cls, plant_model.as_dict(), limits[1], limits[2]
+        ),
         observation_filters=_observation_filters(kwargs.get("observation_filters"), h),
         kwargs=dict(kwargs),
     )
@@ -425,10 +431,18 @@ def _range_pair(name: str, value: Any, low: float, high: float) -> tuple[float, 
 
 
 def parse_plant_randomization(
-    raw: Any, cls: type[NatCoordModel], fixed: dict[str, float]
+    raw: Any,
+    cls: type[NatCoordModel],
+    fixed: dict[str, float],
+    force_lower: np.ndarray | None = None,
+    force_upper: np.ndarray | None = None,
 ) -> PlantRandomization | None:
     """Validate ``randomize_plant`` for a model class ``cls`` whose fixed plant parameters are
-    ``fixed``; every corner of the parameter ranges must make a valid model."""
+    ``fixed``; every corner of the parameter ranges must make a valid model. ``force_lower``,
+    ``force_upper`` (l,) [N]: the env's fixed bounds, which ``force_limit.scale`` scales (None:
+    unbounded)."""
+    if force_lower is None or force_upper is None:
+        force_lower = force_upper = np.array([np.inf])
     if raw is None:
         return None
     raw = _mapping("randomize_plant", raw, tuple(cls.param_names) + _PLANT_EXTRAS)
@@ -438,12 +452,25 @@ def parse_plant_randomization(
             params.append((name, *_range_pair(f"randomize_plant.{name}", raw[name], -np.inf, np.inf)))
     for corner in ({n: lo for n, lo, _ in params}, {n: hi for n, _, hi in params}):
         cls(**dict(fixed, **corner), prefix="randomize_plant")  # the model's own ranges
-    limit, p_unbounded = None, 0.0
+    limit, scale, p_unbounded = None, None, 0.0
     if "force_limit" in raw:
-        fl = _mapping("randomize_plant.force_limit", raw["force_limit"], ("range", "unbounded_probability"))
-        if "range" not in fl:
-            raise ValueError("randomize_plant.force_limit needs a range: [low, high] [N]")
-        limit = _range_pair("randomize_plant.force_limit.range", fl["range"], *FORCE_RANGE)
+        fl = _mapping(
+            "randomize_plant.force_limit", raw["force_limit"], ("range", "scale", "unbounded_probability")
+        )
+        if ("range" in fl) == ("scale" in fl):
+            raise ValueError(
+                "randomize_plant.force_limit needs a range: [low, high] [N] (the same limit on every "
+                "input) or a scale: [low, high] (a factor on the env's force_limit bounds), not both"
+            )
+        if "range" in fl:
+            limit = _range_pair("randomize_plant.force_limit.range", fl["range"], *FORCE_RANGE)
+        else:
+            scale = _range_pair("randomize_plant.force_limit.scale", fl["scale"], *LIMIT_SCALE_RANGE)
+            if not (np.all(np.isfinite(force_lower)) and np.all(np.isfinite(force_upper))):
+                raise ValueError(
+                    "randomize_plant.force_limit.scale scales the env's force_limit bounds: give a "
+                    "finite force_limit for every input"
+                )
         p_unbounded = in_range(
             "randomize_plant.force_limit.unbounded_probability",
             fl.get("unbounded_probability", 0.0),
@@ -473,7 +500,7 @@ def parse_plant_randomization(
             "randomize_plant.sensor_noise.velocity", noise["velocity"], 0.0, VELOCITY_NOISE_MAX
         )
     p_nominal = in_range("randomize_plant.nominal_probability", raw.get("nominal_probability", 0.0), 0.0, 1.0)
-    return PlantRandomization(tuple(params), limit, p_unbounded, delays, npos, nvel, p_nominal)
+    return PlantRandomization(tuple(params), limit, p_unbounded, delays, npos, nvel, p_nominal, scale)
 
 
 def _parameter_corners(opts_plant: NatCoordModel, r: PlantRandomization) -> list[NatCoordModel]:
@@ -493,7 +520,8 @@ def _parameter_corners(opts_plant: NatCoordModel, r: PlantRandomization) -> list
 
 def draw_plant(opts: EnvOptions, rng: np.random.Generator) -> dict[str, Any]:
     """One episode's simulated plant under ``randomize_plant`` (draws from ``rng`` in this order:
-    the parameters in the model's order, the force limit (unbounded or not, then its value), the
+    the parameters in the model's order, the force limit (unbounded or not, then its value or
+    its scale: then ``bounds`` holds the scaled (lower, upper) (l,) [N] pair), the
     delay, the two noise levels; only what is randomised is drawn). With a ``nominal_probability``
     p > 0 one uniform draw comes first: below p the episode draws nothing more and runs the fixed
     plant."""
@@ -510,15 +538,26 @@ def draw_plant(opts: EnvOptions, rng: np.random.Generator) -> dict[str, Any]:
     for name, lo, hi in r.params:
         values[name] = float(rng.uniform(lo, hi))
     model = type(opts.plant_model)(**values, prefix="randomize_plant")
-    limit = opts.force_limit
+    limit, bounds = opts.force_limit, None
     if r.force_limit is not None:
         unbounded = r.unbounded_probability > 0 and float(rng.uniform()) < r.unbounded_probability
         value = float(rng.uniform(*r.force_limit))
         limit = np.full(opts.nominal.l, np.inf if unbounded else value)
+    elif r.limit_scale is not None:
+        unbounded = r.unbounded_probability > 0 and float(rng.uniform()) < r.unbounded_probability
+        factor = float(rng.uniform(*r.limit_scale))
+        if unbounded:
+            limit = np.full(opts.nominal.l, np.inf)
+        else:
+            bounds = (factor * opts.force_lower, factor * opts.force_upper)
+            limit = np.maximum(-bounds[0], bounds[1])
     delay = opts.delay if r.delays is None else int(r.delays[int(rng.integers(len(r.delays)))])
     npos = opts.noise_position if r.noise_position is None else float(rng.uniform(*r.noise_position))
     nvel = opts.noise_velocity if r.noise_velocity is None else float(rng.uniform(*r.noise_velocity))
-    return {"model": model, "force_limit": limit, "delay": delay, "noise": (npos, nvel)}
+    out = {"model": model, "force_limit": limit, "delay": delay, "noise": (npos, nvel)}
+    if bounds is not None:
+        out["bounds"] = bounds
+    return out
 
 
 def _force_bounds(raw: Any, model: NatCoordModel) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
