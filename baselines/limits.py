@@ -2,9 +2,9 @@
 
     python -m baselines.limits [--scenarios a,b] [--out DIR]
 
-For each scenario (default: every bundled one that declares a ``force_limit``, of any system;
-``randomized``, whose limit is drawn per episode, is not one), a clairvoyant optimisation: the
-best open-loop input sequence for the whole episode within the bounds, knowing the *true* plant
+For each scenario (default: every bundled one that declares a ``force_limit``, of any system,
+and draws no plant per episode: a ``randomize_plant`` one has no single limit), a clairvoyant
+optimisation: the best open-loop input sequence for the whole episode within the bounds, knowing the *true* plant
 (the scenario's simulated model, viscous friction included) and the whole path. The plant is
 linearised at every control instant of its own analytical reference (the reference the env
 scores against; :func:`~baselines.linear.linearize_along`) and discretised with a zero-order
@@ -75,8 +75,14 @@ REFINE = 3
 
 
 def saturated_scenarios() -> list[str]:
-    """The bundled scenarios that declare a ``force_limit`` (of any system)."""
-    return [n for n in scenario_names() if load_scenario(n).get("force_limit") is not None]
+    """The bundled scenarios that declare a ``force_limit`` (of any system) and draw no plant per
+    episode (a ``randomize_plant`` scenario has no single limit)."""
+    out = []
+    for n in scenario_names():
+        kw = load_scenario(n)
+        if kw.get("force_limit") is not None and kw.get("randomize_plant") is None:
+            out.append(n)
+    return out
 
 
 def optimal_inputs(
