@@ -4,8 +4,8 @@
 
 For each scenario (default: every bundled one that declares a ``force_limit``, of any system,
 and draws no plant per episode: a ``randomize_plant`` one has no single limit), a clairvoyant
-optimisation: the best open-loop input sequence for the whole episode within the bounds, knowing the *true* plant
-(the scenario's simulated model, viscous friction included) and the whole path. The plant is
+optimisation: the best open-loop input sequence for the whole episode within the bounds, knowing
+the *true* plant (the scenario's simulated model, viscous friction included) and the whole path. The plant is
 linearised at every control instant of its own analytical reference (the reference the env
 scores against; :func:`~baselines.linear.linearize_along`) and discretised with a zero-order
 hold at h; the optimum minimises Σ_{j=1..N} |y_j − y_jᵈ|² over the system's declared outputs y
