@@ -37,7 +37,10 @@ first and add the friction's compensation along the path, which stays within the
 A scenario's actuator delay is a shift of a clairvoyant open-loop input and is ignored; sensor
 noise does not reach an open-loop input (the stabilised replay reads the true state).
 
-Writes DIR/limits.json and DIR/limits.md (default results/limits) and prints the table.
+Writes DIR/limits.json and DIR/limits.md (default results/limits) and prints the table. With
+``--against RESULTS_JSON`` (an evaluation's results.json) it also writes DIR/comparison.md: every
+policy of that evaluation beside the limit, in the limit's metric, and the best causal policy
+over the limit; ``--rows LIMITS_JSON`` reads the limits from a file instead of computing them.
 """
 
 from __future__ import annotations
@@ -283,9 +286,7 @@ def _refine(
         K = tracking_gains(lin.A, lin.B, Q, STABILISER_R * np.eye(model.l) / opts.force_scale**2)
         dx_full = np.vstack([np.zeros(lin.x_ref.shape[1]), dx])
         trial = _replay(env, lin, du, dx_full, bounds, K, None)
-        history.append(
-            {"predicted": pred, "replayed": trial["rms"], "completed": trial["completed"]}
-        )
+        history.append({"predicted": pred, "replayed": trial["rms"], "completed": trial["completed"]})
         if not trial["completed"] or trial["rms"] >= current["rms"]:
             break
         gain = 1.0 - trial["rms"] / current["rms"]
@@ -451,6 +452,60 @@ def limits_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+BASELINES = ("zero", "ctc", "lqr", "mpc")
+
+
+def comparison_table(rows: list[dict[str, Any]], evaluated: list[dict[str, Any]]) -> str:
+    """The markdown table of every limit (:func:`scenario_limit` rows) beside the policies of an
+    evaluation (the rows of ``baselines.evaluate``'s results.json) on the same scenario, each in
+    the limit's metric (the norm of the output errors, mean over the episodes), and the best
+    causal policy over the limit (a range where the limit is bracketed)."""
+    by = {(r["scenario"], r["policy"]): r for r in evaluated}
+
+    def score(scen: str, policy: str, unit: str) -> float | None:  # unit: as reported ("mm")
+        r = by.get((scen, policy))
+        m = r and r["metrics"].get(f"rms_output_error_{unit}")
+        return None if not m else float(m["mean"])
+
+    def fmt(x: float | None) -> str:
+        return "—" if x is None else f"{x:.3g}"
+
+    lines = [
+        "Policies against the physical limit (RMS of the norm of the output errors, mean over the "
+        "evaluation's episodes; MPC's median solve time per step)",
+        "",
+        "| scenario | unit | ctc | lqr | best shipped agent | mpc | physical limit | best causal ÷ limit |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        scen, unit = r["scenario"], r["unit"]
+        base = {p: score(scen, p, unit) for p in ("ctc", "lqr", "mpc")}
+        agents = [
+            (v, p)
+            for (s, p), _ in by.items()
+            if s == scen and p not in BASELINES and (v := score(s, p, unit))
+        ]
+        best_agent = min(agents) if agents else None
+        causal = [v for v in (*base.values(), best_agent[0] if best_agent else None) if v is not None]
+        mpc = fmt(base["mpc"])
+        t = by.get((scen, "mpc"), {}).get("solve_time_us")
+        if t is not None and base["mpc"] is not None:
+            mpc += f" ({t['median'] / 1e3:.2g} ms)"
+        lo, hi = r["limit_lower"], r["limit_upper"]
+        if hi is None:
+            limit, ratio = "—", "—"
+        elif lo is None or fmt(lo) == fmt(hi):
+            limit = fmt(hi) if lo is not None else f"≤ {fmt(hi)}"
+            ratio = f"{min(causal) / hi:.2f}" if causal else "—"
+        else:
+            limit = f"{fmt(lo)}–{fmt(hi)}"
+            ratio = f"{min(causal) / hi:.2f}–{min(causal) / lo:.2f}" if causal else "—"
+        agent = f"{fmt(best_agent[0])} (`{best_agent[1]}`)" if best_agent else "—"
+        cells = (f"`{scen}`", unit, fmt(base["ctc"]), fmt(base["lqr"]), agent, mpc, limit, ratio)
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(
         prog="python -m baselines.limits",
@@ -463,7 +518,30 @@ def main(argv: list[str] | None = None) -> int:
         help="comma-separated scenarios with an input limit (default: every bundled one)",
     )
     parser.add_argument("--out", default="results/limits", help="output folder")
+    parser.add_argument(
+        "--against",
+        default=None,
+        metavar="RESULTS_JSON",
+        help="an evaluation's results.json: also write DIR/comparison.md, the policies beside the limits",
+    )
+    parser.add_argument(
+        "--rows",
+        default=None,
+        metavar="LIMITS_JSON",
+        help="read the limits from this limits.json instead of computing them (with --against)",
+    )
     args = parser.parse_args(argv)
+    out = Path(args.out)
+    if args.rows is not None:
+        if args.against is None:
+            print("limits: error: --rows needs --against", file=sys.stderr)
+            return 2
+        try:
+            rows = json.loads(Path(args.rows).read_text())
+        except (OSError, ValueError) as exc:
+            print(f"limits: error: --rows: {exc}", file=sys.stderr)
+            return 2
+        return _write_comparison(rows, args.against, out)
     try:
         if args.scenarios is None:
             names = saturated_scenarios()
@@ -478,13 +556,26 @@ def main(argv: list[str] | None = None) -> int:
     except UsageError as exc:
         print(f"limits: error: {exc}", file=sys.stderr)
         return 2
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "limits.json", json.dumps(rows, indent=2) + "\n")
     table = limits_table(rows)
     atomic_write_text(out / "limits.md", table)
     print(table)
     print(f"wrote {out}/limits.json and limits.md")
+    return 0 if args.against is None else _write_comparison(rows, args.against, out)
+
+
+def _write_comparison(rows: list[dict[str, Any]], against: str, out: Path) -> int:
+    try:
+        evaluated = json.loads(Path(against).read_text())
+    except (OSError, ValueError) as exc:
+        print(f"limits: error: --against: {exc}", file=sys.stderr)
+        return 2
+    table = comparison_table(rows, evaluated)
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_text(out / "comparison.md", table)
+    print(table)
+    print(f"wrote {out}/comparison.md")
     return 0
 
 

@@ -18,5 +18,5 @@ stage() {  # stage NAME COMMAND...: run it, then print how long it took
 stage install bash scripts/install.sh
 stage reproduce python -m ctc_gym reproduce --out results/reproduce
 stage evaluate python -m baselines.evaluate --out results/evaluate
-stage limits python -m baselines.limits --out results/limits
+stage limits python -m baselines.limits --out results/limits --against results/evaluate/results.json
 echo "== main job: ${SECONDS} s"

@@ -14,7 +14,7 @@ import pytest
 
 pytest.importorskip("osqp")
 
-from baselines.limits import _bracket, hold_defects, optimal_inputs  # noqa: E402
+from baselines.limits import _bracket, comparison_table, hold_defects, optimal_inputs  # noqa: E402
 from baselines.linear import (  # noqa: E402
     Partition,
     linearize_along,
@@ -334,3 +334,27 @@ def test_the_limit_is_bracketed_only_where_the_linearisation_holds():
     assert (better["limit_lower"], better["limit_upper"]) == (None, 6.0)
     none = _bracket(row(10.0, 10.0, [(1.0, False)]))
     assert none["limit_upper"] is None and "not a bound" in none["note"]
+
+
+def test_the_comparison_puts_each_policy_beside_the_limit_in_the_limits_unit():
+    def ev(scen: str, policy: str, mean: float, unit: str = "mrad") -> dict:
+        return {"scenario": scen, "policy": policy, "metrics": {f"rms_output_error_{unit}": {"mean": mean}}}
+
+    limits = [
+        {"scenario": "s", "unit": "mrad", "limit_lower": 4.0, "limit_upper": 5.0},
+        {"scenario": "t", "unit": "mm", "limit_lower": None, "limit_upper": 2.0},
+    ]
+    evaluated = [
+        ev("s", "ctc", 20.0),
+        ev("s", "mpc", 8.0),
+        ev("s", "agent_a", 6.0),
+        ev("s", "agent_b", 7.0),
+        ev("s", "lqr", 9.0, unit="mm"),  # another unit: not this limit's metric
+        ev("t", "ctc", 3.0, unit="mm"),
+    ]
+    lines = comparison_table(limits, evaluated).splitlines()
+    s = next(x for x in lines if x.startswith("| `s`")).split(" | ")
+    assert s[1:7] == ["mrad", "20", "—", "6 (`agent_a`)", "8", "4–5"]
+    assert s[7].rstrip(" |") == "1.20–1.50"  # the best causal policy (6) over the bracket
+    t = next(x for x in lines if x.startswith("| `t`")).split(" | ")
+    assert t[6] == "≤ 2" and t[7].rstrip(" |") == "1.50"
