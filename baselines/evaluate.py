@@ -13,6 +13,8 @@ in baselines/models/, on held-out seeds
 DIR/results.md (scenario × policy tables of each scenario's headline score, in the unit of its
 system's score (``ctc_gym.scoring.score_name``: the cart-pole's RMS x2 error in mm, for example),
 and of the peak force and its largest deviation from the analytical force),
+on a deterministic scenario (no drawn trajectory, plant or noise: every seed gives the same
+episode) one episode counted for each seed (``--every-episode`` runs them all),
 DIR/<scenario>.png (the first output's error and the first input of each policy, first episode,
 with the analytical input) and DIR/summary.png. Each row of results.json names its headline
 metric under ``score`` and its system under ``system``.
@@ -51,11 +53,35 @@ from .common import (
     shipped_agents,
 )
 
+#: The most episodes per cell ``--episodes`` accepts.
+MAX_EPISODES = 1000
+
+
+def deterministic(kwargs: dict[str, Any]) -> bool:
+    """Whether a scenario's episodes are the same whatever the seed: it draws no trajectory, no
+    plant and no sensor noise (the only uses of an episode's random generator)."""
+    noise = kwargs.get("sensor_noise") or {}
+    return (
+        not kwargs.get("randomize_trajectory")
+        and kwargs.get("randomize_plant") is None
+        and not any(float(v) > 0 for v in noise.values())
+    )
+
 
 def evaluate(
-    scenarios: list[str], policies: list[str], episodes: int, seed: int, out: Path, progress: bool = True
+    scenarios: list[str],
+    policies: list[str],
+    episodes: int,
+    seed: int,
+    out: Path,
+    progress: bool = True,
+    every_episode: bool = False,
 ) -> list[dict[str, Any]]:
-    """Run every scenario × policy for ``episodes`` seeds (seed, seed + 1, ...); write files."""
+    """Run every scenario × policy for ``episodes`` seeds (seed, seed + 1, ...); write files.
+
+    On a :func:`deterministic` scenario every seed gives the same episode (the policies act
+    deterministically), so it runs once and counts for each seed (the row's
+    ``computed_episodes``: 1); ``every_episode`` runs them all."""
     from tqdm.auto import tqdm
 
     built = [(spec, make_policy(spec)) for spec in policies]
@@ -79,16 +105,20 @@ def evaluate(
             env = envs[key]
             actor = policy.bind(env) if hasattr(policy, "bind") else policy
             eps = []
-            for ep in range(episodes):
+            runs = 1 if (deterministic(kwargs[scen]) and not every_episode) else episodes
+            for ep in range(runs):
                 rec = rollout(env, actor, seed + ep)
                 eps.append(rec.metrics())
                 if ep == 0:
                     series[scen][_label(spec)] = rec.series()
                 bar.update(1)
+            eps += [eps[0]] * (episodes - runs)  # the same episode for every other seed
+            bar.update(episodes - runs)
             row = {
                 "scenario": scen,
                 "policy": _label(spec),
                 "episodes": episodes,
+                "computed_episodes": runs,
                 "seed": seed,
                 "metrics": summarize(eps),
                 "system": systems[scen],
@@ -344,17 +374,28 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--out", default="results/evaluate", help="output folder")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument(
+        "--every-episode",
+        action="store_true",
+        help="run every seed even where the scenario is deterministic (default: once, counted per seed)",
+    )
     args = parser.parse_args(argv)
     try:
-        if args.episodes < 1:
-            raise UsageError(f"--episodes must be >= 1; got {args.episodes}")
+        if not 1 <= args.episodes <= MAX_EPISODES:
+            raise UsageError(f"--episodes must be in [1, {MAX_EPISODES}]; got {args.episodes}")
         scenarios = args.scenarios or scenario_names()
         for s in scenarios:
             load_scenario(s)
         policies = args.policies or (["zero", "ctc", "lqr", "mpc"] + shipped_agents())
         t0 = time.perf_counter()
         rows = evaluate(
-            scenarios, policies, args.episodes, args.seed, Path(args.out), progress=not args.no_progress
+            scenarios,
+            policies,
+            args.episodes,
+            args.seed,
+            Path(args.out),
+            progress=not args.no_progress,
+            every_episode=args.every_episode,
         )
     except UsageError as exc:
         print(f"evaluate: error: {exc}", file=sys.stderr)

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from baselines.common import MODEL_DIR, AgentPolicy, shipped_agents
+from baselines.common import MODEL_DIR, AgentPolicy, load_scenario, shipped_agents
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -169,3 +169,20 @@ def test_lqr_baseline_tracks_and_refuses_other_envs():
     assert m["rms_x2_error_mm"] < 0.05 and np.isfinite(m["max_force_error_N"])
     with pytest.raises(ValueError, match="CartPoleNatCoord-v1"):
         LQRTrackingPolicy(gym.make("ctc_gym:CartPoleNatCoordResidual-v1"))
+
+
+def test_a_deterministic_scenario_runs_once_and_counts_for_every_seed(tmp_path):
+    """Where no seed changes the episode (no drawn path, plant or noise) evaluate runs it once:
+    its row equals the one of running every seed, metric for metric."""
+    from baselines.evaluate import deterministic, evaluate
+
+    assert deterministic(load_scenario("paper_saturated")) and not deterministic(load_scenario("noisy"))
+    assert not deterministic(load_scenario("randomized")) and not deterministic(load_scenario("random_moves"))
+    once = evaluate(["paper_saturated", "noisy"], ["ctc"], 2, 100, tmp_path / "a", progress=False)
+    every = evaluate(
+        ["paper_saturated", "noisy"], ["ctc"], 2, 100, tmp_path / "b", progress=False, every_episode=True
+    )
+    assert [r["computed_episodes"] for r in once] == [1, 2]
+    assert [r["computed_episodes"] for r in every] == [2, 2]
+    for a, b in zip(once, every):
+        assert a["metrics"] == b["metrics"] and a["episode_scores"] == b["episode_scores"]
