@@ -81,11 +81,19 @@ def test_evaluate_is_deterministic(tmp_path):
         (("baselines.train_residual", "--scenario", "moon"), "unknown scenario"),
     ],
 )
-def test_bad_arguments_exit_nonzero_with_one_line(args, needle):
-    p = _run(*args)
-    assert p.returncode != 0
-    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
-    assert len(lines) == 1 and needle in lines[0], p.stderr
+def test_bad_arguments_exit_nonzero_with_one_line(args, needle, capsys):
+    """In-process: the module's ``main`` with the arguments, as ``python -m`` runs it."""
+    import importlib
+
+    main = importlib.import_module(args[0]).main
+    try:
+        code = main(list(args[1:]))
+    except SystemExit as exc:  # argparse's own refusals
+        code = exc.code
+    err = capsys.readouterr().err
+    assert code not in (0, None)
+    lines = [ln for ln in err.splitlines() if ln.strip()]
+    assert len(lines) == 1 and needle in lines[0], err
 
 
 def test_train_smoke_and_resume_continues(tmp_path):
