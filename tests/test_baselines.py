@@ -19,20 +19,23 @@ def _run(*args, timeout=600):
 
 
 def test_evaluate_writes_results(tmp_path):
+    from baselines.evaluate import main
+
     out = tmp_path / "ev"
-    p = _run(
-        "baselines.evaluate",
-        "--scenarios",
-        "paper,paper_saturated",
-        "--policies",
-        "zero,ctc",
-        "--episodes",
-        "1",
-        "--out",
-        str(out),
-        "--no-progress",
+    code = main(
+        [
+            "--scenarios",
+            "paper,paper_saturated",
+            "--policies",
+            "zero,ctc",
+            "--episodes",
+            "1",
+            "--out",
+            str(out),
+            "--no-progress",
+        ]
     )
-    assert p.returncode == 0, p.stderr
+    assert code == 0
     rows = json.loads((out / "results.json").read_text())
     assert {(r["scenario"], r["policy"]) for r in rows} == {
         ("paper", "zero"),
