@@ -375,12 +375,20 @@ class MPCPolicy:
         is known to its controller, as to the computed-torque one."""
         if "plant" in info:
             raw = info["plant"]["force_limit"]
-            raw = raw if isinstance(raw, list) else [raw] * self.model.l
-            limit = np.array([np.inf if v is None else float(v) for v in raw])
             opts = self.options
-            lo, hi = opts.force_lower, opts.force_upper
-            if not np.allclose(limit, np.maximum(-lo, hi)):  # else the env's own (maybe asymmetric) bounds
-                lo, hi = -limit, limit
+            if isinstance(raw, dict):  # drawn asymmetric bounds, as the kwarg writes them
+                lo, hi = (
+                    np.asarray(raw["lower"], dtype=np.float64),
+                    np.asarray(raw["upper"], dtype=np.float64),
+                )
+            else:
+                raw = raw if isinstance(raw, list) else [raw] * self.model.l
+                limit = np.array([np.inf if v is None else float(v) for v in raw])
+                lo, hi = opts.force_lower, opts.force_upper
+                if not np.allclose(
+                    limit, np.maximum(-lo, hi)
+                ):  # else the env's own (maybe asymmetric) bounds
+                    lo, hi = -limit, limit
             fs = opts.force_scale
             self.lower, self.upper = np.maximum(lo, -fs), np.minimum(hi, fs)
         self.reset(info["trajectory"])

@@ -358,3 +358,20 @@ def test_the_comparison_puts_each_policy_beside_the_limit_in_the_limits_unit():
     assert s[7].rstrip(" |") == "1.20–1.50"  # the best causal policy (6) over the bracket
     t = next(x for x in lines if x.startswith("| `t`")).split(" | ")
     assert t[6] == "≤ 2" and t[7].rstrip(" |") == "1.50"
+
+
+def test_mpc_takes_a_drawn_asymmetric_bound_from_the_reset_info():
+    """Under ``randomize_plant.force_limit.scale`` the quadrotor's rotors are bounded to
+    [0, s·0.135] N with a new s per episode: MPC reads that pair, not a symmetric ±limit."""
+    env = make_env(
+        "uav",
+        force_limit={"lower": [0.0, 0.0], "upper": [0.135, 0.135]},
+        randomize_plant={"force_limit": {"scale": [1.5, 2.0]}},
+    )
+    policy = MPCPolicy(env)
+    _, info = env.reset(seed=3)
+    policy.on_reset(info)
+    drawn = info["plant"]["force_limit"]
+    np.testing.assert_array_equal(policy.lower, [0.0, 0.0])
+    np.testing.assert_allclose(policy.upper, drawn["upper"], rtol=1e-12)
+    assert 1.5 * 0.135 <= policy.upper[0] <= 2.0 * 0.135
