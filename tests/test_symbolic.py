@@ -1,0 +1,434 @@
+"""Systems declared by their energies (ctc_gym.symbolic) against the hand-written models.
+
+The cart-pole, the crane, the planar quadrotor and the elastic shaft are declared here from T,
+V, D, φ and the inputs' power; their generated kernels, mass matrices, derived quantities,
+servo output and parameter checks must equal the hand-written ones in ``ctc_gym/models/``,
+which are the independent check. Comparisons are relative to the largest entry of each output.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import sympy as sp
+
+import ctc_gym
+from ctc_gym import symbolic
+from ctc_gym.models.base import (
+    COULOMB_RANGE,
+    GRAVITY_RANGE,
+    LENGTH_RANGE,
+    MASS_RANGE,
+    REGISTRY,
+    SMOOTHING_RANGE,
+    VISCOUS_RANGE,
+    System,
+)
+from ctc_gym.models.cartpole import SYSTEM as CARTPOLE
+from ctc_gym.models.cartpole import CartPoleModel
+from ctc_gym.models.crane import CraneHoistModel
+from ctc_gym.models.shaft import INERTIA_RANGE as SHAFT_INERTIA_RANGE
+from ctc_gym.models.shaft import STIFFNESS_RANGE, TORSIONAL_DAMPING_RANGE, ElasticShaftModel
+from ctc_gym.models.uav import ARM_RANGE, INERTIA_RANGE, PlanarQuadrotorModel
+from ctc_gym.servo import angle_servo
+
+RTOL = 1e-12
+SAMPLES = 1000
+
+
+# ---------------------------------------------------------------------------------- declarations
+def _cart_friction(d: symbolic.Declaration):
+    c = d.parameter("viscous", 0.0, VISCOUS_RANGE, "N s/m")
+    fc = d.parameter("coulomb", 0.0, COULOMB_RANGE, "N")
+    vc = d.parameter("coulomb_smoothing", 1e-3, SMOOTHING_RANGE, "m/s")
+    v1 = d.velocities[0]
+    d.dissipation(c * v1**2 / 2)
+    d.applied_forces({d.coordinate_names[0]: -fc * sp.tanh(v1 / vc)})
+
+
+def declare_cartpole() -> symbolic.Declaration:
+    d = symbolic.Declaration("cartpole_declared")
+    x1, x2, z2 = d.coordinates(x1="m", x2="m", z2="m")
+    v1, v2, w2 = d.velocities
+    m1 = d.parameter("m1", 1.0, MASS_RANGE, "kg")
+    m2 = d.parameter("m2", 1.0, MASS_RANGE, "kg")
+    L = d.parameter("L", 1.0, LENGTH_RANGE, "m")
+    g = d.parameter("g", 9.81, GRAVITY_RANGE, "m/s^2")
+    (F1,) = d.inputs(F1="N")
+    d.kinetic_energy((m1 * v1**2 + m2 * (v2**2 + w2**2)) / 2)
+    d.potential_energy(m2 * g * z2)
+    _cart_friction(d)
+    d.constraints(((x2 - x1) ** 2 + z2**2 - L**2) / 2)
+    d.input_power(F1 * v1)
+    d.controlled(x2)
+    d.derived("psi", sp.atan2(x2 - x1, -z2), "rad")
+    return d
+
+
+def declare_crane() -> symbolic.Declaration:
+    d = symbolic.Declaration("crane_declared")
+    x1, x2, z2, ell = d.coordinates(x1="m", x2="m", z2="m", l="m")
+    v1, v2, w2, vl = d.velocities
+    m1 = d.parameter("m1", 1.0, MASS_RANGE, "kg")
+    m2 = d.parameter("m2", 1.0, MASS_RANGE, "kg")
+    mw = d.parameter("m_w", 0.1, MASS_RANGE, "kg")
+    g = d.parameter("g", 9.81, GRAVITY_RANGE, "m/s^2")
+    F1, F2 = d.inputs(F1="N", F2="N")
+    d.mass_matrix(sp.diag(m1, m2, m2, mw))  # the other way to give the inertia
+    d.potential_energy(m2 * g * z2)
+    _cart_friction(d)
+    d.constraints(((x2 - x1) ** 2 + z2**2 - ell**2) / 2)
+    d.input_matrix([[1, 0], [0, 0], [0, 0], [0, 1]])
+    d.controlled(x2, z2)
+    d.derived("theta", sp.atan2(x2 - x1, -z2), "rad")
+    return d
+
+
+def declare_uav() -> symbolic.Declaration:
+    d = symbolic.Declaration("uav_declared")
+    xG, zG, xB, zB = d.coordinates(xG="m", zG="m", xB="m", zB="m")
+    vG = sp.Matrix(d.velocities[:2])
+    vB = sp.Matrix(d.velocities[2:])
+    m = d.parameter("m", 0.027, MASS_RANGE, "kg")
+    J = d.parameter("J", 1.4e-5, INERTIA_RANGE, "kg m^2")
+    dd = d.parameter("d", 0.0397, ARM_RANGE, "m")
+    g = d.parameter("g", 9.81, GRAVITY_RANGE, "m/s^2")
+    T1, T2 = d.inputs(T1="N", T2="N")
+    w = vB - vG
+    d.kinetic_energy(m * vG.dot(vG) / 2 + J / dd**2 * w.dot(w) / 2)  # ½ m|Ġ|² + ½ J θ̇²
+    d.potential_energy(m * g * zG)
+    d.constraints(((xB - xG) ** 2 + (zB - zG) ** 2 - dd**2) / 2)
+    normal = sp.Matrix([-(zB - zG), xB - xG]) / dd
+    vA = 2 * vG - vB  # A = 2G − B
+    d.input_power(T1 * normal.dot(vA) + T2 * normal.dot(vB))
+    d.controlled(xG, zG)
+    d.derived("theta", sp.atan2(zB - zG, xB - xG), "rad")
+    return d
+
+
+def declare_shaft() -> symbolic.Declaration:
+    d = symbolic.Declaration("shaft_declared")
+    x1, y1, x2, y2 = d.coordinates(x1="m", y1="m", x2="m", y2="m")
+    vx1, vy1, vx2, vy2 = d.velocities
+    J1 = d.parameter("J1", 0.01, SHAFT_INERTIA_RANGE, "kg m^2")
+    J2 = d.parameter("J2", 0.03, SHAFT_INERTIA_RANGE, "kg m^2")
+    k = d.parameter("k", 2.0, STIFFNESS_RANGE, "N m/rad")
+    c = d.parameter("c", 0.0, TORSIONAL_DAMPING_RANGE, "N m s/rad")
+    r = d.parameter("r", 1.0, LENGTH_RANGE, "m")
+    (tau,) = d.inputs(tau="N m")
+    d.kinetic_energy((J1 * (vx1**2 + vy1**2) + J2 * (vx2**2 + vy2**2)) / (2 * r**2))
+    d.potential_energy(k * (1 - (x1 * x2 + y1 * y2) / r**2))  # k (1 − cos Δθ)
+    w1 = (x1 * vy1 - y1 * vx1) / r**2
+    w2 = (x2 * vy2 - y2 * vx2) / r**2
+    d.dissipation(c * (w2 - w1) ** 2 / 2)
+    d.constraints((x1**2 + y1**2 - r**2) / 2, (x2**2 + y2**2 - r**2) / 2)
+    d.input_power(tau * w1)
+    d.servo_output("theta2", sp.atan2(y2, x2), "rad", period=2 * math.pi)
+    d.derived("theta1", sp.atan2(y1, x1), "rad")
+    d.derived("theta2", sp.atan2(y2, x2), "rad")
+    d.derived("twist", sp.atan2(x1 * y2 - y1 * x2, x1 * x2 + y1 * y2), "rad")
+    return d
+
+
+# ---------------------------------------------------------------------------------- random samples
+def _cart_params(rng, extra: float) -> np.ndarray:
+    m1, m2 = rng.uniform(0.1, 5.0, 2)
+    return np.array(
+        [m1, m2, extra, rng.uniform(1.0, 20.0), *rng.uniform(0.0, 2.0, 2), rng.uniform(1e-3, 1.0)]
+    )
+
+
+def _state_cartpole(rng):
+    return rng.uniform(-2, 2, 3), rng.uniform(-3, 3, 3), _cart_params(rng, rng.uniform(0.2, 3.0))
+
+
+def _state_crane(rng):
+    p = _cart_params(rng, rng.uniform(0.01, 1.0))
+    p[[2, 3]] = p[[3, 2]]  # [m1, m2, m_w, g, ...]: m_w third
+    p[2], p[3] = rng.uniform(0.01, 1.0), rng.uniform(1.0, 20.0)
+    return rng.uniform(-2, 2, 4), rng.uniform(-3, 3, 4), p
+
+
+def _state_uav(rng):
+    p = np.array(
+        [rng.uniform(0.01, 2.0), rng.uniform(1e-6, 1e-2), rng.uniform(0.01, 0.5), rng.uniform(1, 20)]
+    )
+    return rng.uniform(-1, 1, 4), rng.uniform(-3, 3, 4), p
+
+
+def _state_shaft(rng):
+    p = np.array(
+        [*rng.uniform(1e-3, 1.0, 2), rng.uniform(0.1, 10.0), rng.uniform(0.0, 1.0), rng.uniform(0.2, 3)]
+    )
+    return rng.uniform(-2, 2, 4), rng.uniform(-3, 3, 4), p
+
+
+CASES = {
+    "cartpole": (declare_cartpole, CartPoleModel, _state_cartpole),
+    "crane": (declare_crane, CraneHoistModel, _state_crane),
+    "uav": (declare_uav, PlanarQuadrotorModel, _state_uav),
+    "shaft": (declare_shaft, ElasticShaftModel, _state_shaft),
+}
+
+
+@pytest.fixture(scope="module")
+def built():
+    """Each declaration's generated kernels (default cache folder: compiled once, reused)."""
+    return {name: decl().build() for name, (decl, _, _) in CASES.items()}
+
+
+def _close(name: str, got: np.ndarray, want: np.ndarray) -> None:
+    scale = float(np.max(np.abs(want))) if want.size else 0.0
+    err = float(np.max(np.abs(got - want))) if want.size else 0.0
+    assert np.all(np.isfinite(got)), name
+    assert err <= RTOL * scale, f"{name}: {err:.3g} > {RTOL:g} x {scale:.3g}"
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_the_generated_kernels_equal_the_hand_written_ones(name, built):
+    _, cls, draw = CASES[name]
+    gen, hand = built[name].kernels, cls.kernels
+    n, m, l, nd = len(cls.coordinate_names), cls.num_constraints, len(cls.input_names), len(cls.derived_names)
+    rng = np.random.default_rng(27)
+    for _ in range(SAMPLES):
+        q, v, p = draw(rng)
+        lam, u = rng.uniform(-20, 20, m), rng.uniform(-20, 20, l)
+        for kernel, args, shapes in (
+            ("phi", (q, p), [(m,)]),
+            ("phi_q", (q, p), [(m, n)]),
+            ("gamma", (q, v, p), [(m,)]),
+            ("contraction", (q, lam, u, p), [(n, n)]),
+            ("gen_force", (q, v, p), [(n,)]),
+            ("gen_force_jac", (q, v, p), [(n, n), (n, n)]),
+            ("input_matrix", (q, p), [(n, l)]),
+            ("derived", (q, p), [(nd,)]),
+        ):
+            got = [np.full(s, np.nan) for s in shapes]  # NaN: an entry not written shows
+            want = [np.full(s, np.nan) for s in shapes]
+            getattr(gen, kernel)(*args, *got)
+            getattr(hand, kernel)(*args, *want)
+            for g, w in zip(got, want):
+                _close(f"{name}.{kernel}", g, w)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_the_mass_matrix_and_the_numpy_derived_quantities_equal(name, built):
+    decl, cls, draw = CASES[name]
+    gen = built[name]
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        _, _, p = draw(rng)
+        kwargs = dict(zip(cls.param_names, p))
+        hand = cls(**kwargs)
+        _close(f"{name}.mass_matrix", gen.mass_matrix(p), hand.mass_matrix)
+    q = rng.uniform(-2, 2, (7, 5, len(cls.coordinate_names)))
+    want = cls().derived(q)
+    got = dict(zip(cls.derived_names, gen.derived(q, cls().params)))
+    assert list(got) == list(want)
+    for key in want:
+        assert got[key].shape == (7, 5)
+        _close(f"{name}.derived[{key}]", got[key], want[key])
+
+
+def test_the_generated_servo_output_equals_the_angle_servo(built):
+    gen, hand = built["shaft"].servo, angle_servo(-1, -1, 2, 3)
+    assert gen.period == hand.period == (2 * math.pi,)
+    rng = np.random.default_rng(3)
+    for _ in range(SAMPLES):
+        q, v, p = _state_shaft(rng)
+        for kernel, args, shapes in (
+            ("output", (q, p), [(1,)]),
+            ("output_jac", (q, p), [(1, 4)]),
+            ("output_gamma", (q, v, p), [(1,)]),
+            ("output_gamma_jac", (q, v, p), [(1, 4), (1, 4)]),
+        ):
+            got = [np.full(s, np.nan) for s in shapes]
+            want = [np.full(s, np.nan) for s in shapes]
+            getattr(gen, kernel)(*args, *got)
+            getattr(hand, kernel)(*args, *want)
+            for g, w in zip(got, want):
+                _close(f"shaft.{kernel}", g, w)
+
+
+# ---------------------------------------------------------------------------------- the model class
+@pytest.fixture(scope="module")
+def cartpole_class():
+    return declare_cartpole().model_class(
+        default_gains=CartPoleModel.default_gains, bases=(CartPoleModel,), class_name="DeclaredCartPole"
+    )
+
+
+def test_the_model_class_carries_the_declaration(cartpole_class):
+    model = cartpole_class(m2=1.3)
+    hand = CartPoleModel(m2=1.3)
+    assert cartpole_class.param_names == CartPoleModel.param_names
+    assert cartpole_class.coordinate_names == CartPoleModel.coordinate_names
+    assert cartpole_class.controlled == CartPoleModel.controlled == (1,)
+    assert cartpole_class.param_units == CARTPOLE.param_units
+    np.testing.assert_array_equal(model.params, hand.params)
+    np.testing.assert_array_equal(model.mass_matrix, hand.mass_matrix)
+    assert not model.mass_matrix.flags.writeable and not model.params.flags.writeable
+    assert model.replace(L=2.0).L == 2.0 and type(model.replace(L=2.0)) is cartpole_class
+    q = np.random.default_rng(0).uniform(-1, 1, (4, 3))
+    np.testing.assert_allclose(model.derived(q)["psi"], hand.derived(q)["psi"], rtol=RTOL)
+    np.testing.assert_allclose(model.phi_q(q), hand.phi_q(q), rtol=RTOL)
+
+
+@pytest.mark.parametrize(
+    "kwargs, message",
+    [
+        ({"m1": 0.0}, "model.m1 must be in [0.001, 10000]; got 0.0"),
+        ({"L": 1e3}, "model.L must be in [0.01, 100]; got 1000.0"),
+        ({"coulomb_smoothing": float("nan")}, "model.coulomb_smoothing must be a finite real number"),
+        ({"g": "9.81"}, "model.g must be a finite real number; got '9.81'"),
+        ({"g": 0.0, "prefix": "plant_params"}, "plant_params.g must be in [0.1, 100]; got 0.0"),
+    ],
+)
+def test_parameter_errors_are_one_line_naming_the_parameter_and_its_range(cartpole_class, kwargs, message):
+    with pytest.raises(ValueError) as err:
+        cartpole_class(**kwargs)
+    assert str(err.value) == message or str(err.value).startswith(message)
+    assert "\n" not in str(err.value)
+
+
+def test_an_unknown_parameter_is_refused_naming_the_known_ones(cartpole_class):
+    with pytest.raises(TypeError, match=r"unexpected keyword argument 'mass'.*'m1', 'm2'"):
+        cartpole_class(mass=1.0)
+
+
+def _bad(step):
+    d = symbolic.Declaration("bad")
+    x, z = d.coordinates(x="m", z="m")
+    step(d, x, z)
+
+
+@pytest.mark.parametrize(
+    "step, message",
+    [
+        (lambda d, x, z: d.parameter("m", 0.0, (1e-3, 1.0), "kg"), "bad.parameter 'm': default must be in"),
+        (lambda d, x, z: d.parameter("x", 1.0, (0.0, 2.0), "kg"), "bad.parameter 'x': the name is taken"),
+        (lambda d, x, z: d.parameter("m", 1.0, (2.0, 0.0), "kg"), "range must be finite with low <= high"),
+        (lambda d, x, z: d.kinetic_energy(x * d.velocities[0] ** 2), "must not depend on the coordinates"),
+        (lambda d, x, z: d.kinetic_energy(d.velocities[0] ** 3), "kinetic_energy: must be a quadratic form"),
+        (lambda d, x, z: d.potential_energy(d.velocities[0]), "potential_energy: may depend only on"),
+        (lambda d, x, z: d.constraints(sp.Symbol("y") - x), "constraints[0]: may depend only on"),
+        (lambda d, x, z: d.mass_matrix([[1, 2], [0, 1]]), "mass_matrix: must be symmetric"),
+        (lambda d, x, z: d.applied_forces({"y": 1.0}), "applied_forces: 'y' is not a coordinate"),
+        (lambda d, x, z: d.input_power(x), "input_power: declare the inputs first"),
+        (
+            lambda d, x, z: (d.inputs(F="N"), d.input_power(d.velocities[0] ** 2)),
+            "input_power: must be bilinear",
+        ),
+        (lambda d, x, z: (d.inputs(F="N"), d.input_matrix([[1, 0]])), "input_matrix: must have shape (2, 1)"),
+        (lambda d, x, z: (d.inputs(F="N"), d.controlled(x, z)), "controlled: needs 1 distinct coordinates"),
+        (lambda d, x, z: (d.inputs(F="N"), d.controlled("w")), "controlled: 'w' is not a coordinate"),
+        (lambda d, x, z: d.derived("not a name", x, "m"), "derived 'not a name': a name must be"),
+        (lambda d, x, z: d.coordinates(y="m"), "coordinates: already declared"),
+    ],
+)
+def test_a_bad_declaration_is_refused_at_once_naming_the_field(step, message):
+    with pytest.raises(ValueError) as err:
+        _bad(step)
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+@pytest.mark.parametrize(
+    "what, message",
+    [
+        ("no mass", "bad: declare the kinetic_energy or the mass_matrix"),
+        ("no outputs", "bad: declare the outputs"),
+        ("bad gains", "bad.model_class: default_gains K_P must be 2 finite entries >= 0"),
+        ("indefinite", "model: the mass matrix is not positive definite at m=1"),
+    ],
+)
+def test_an_incomplete_declaration_is_refused_when_built(what, message, tmp_path):
+    d = symbolic.Declaration("bad")
+    x, z = d.coordinates(x="m", z="m")
+    m = d.parameter("m", 1.0, (-1.0, 2.0), "kg")
+    (F,) = d.inputs(F="N")
+    d.input_power(F * d.velocities[0])
+    if what != "no mass":
+        d.mass_matrix(sp.diag(m, m - 1 if what == "indefinite" else m))
+    if what != "no outputs":
+        d.controlled(z)
+    gains = ((1.0,), (1.0, 1.0)) if what == "bad gains" else ((1.0, 1.0), (1.0, 1.0))
+    with pytest.raises(ValueError) as err:
+        d.model_class(default_gains=gains, cache_dir=tmp_path)(m=1.0)
+    assert message in str(err.value) and "\n" not in str(err.value)
+
+
+# ---------------------------------------------------------------------------------- the cache file
+def test_the_generated_file_is_reused_not_rewritten(tmp_path, monkeypatch):
+    first = declare_crane().build(tmp_path)
+    stat = os.stat(first.path)
+    assert first.path.parent == tmp_path and first.key in first.path.name
+    assert first.path.read_text().startswith(f"# ctc-gym generated kernels, key {first.key}\n")
+    assert [p.name for p in tmp_path.iterdir() if p.suffix == ".py"] == [first.path.name]
+    monkeypatch.setattr(symbolic, "_MODULES", {})  # as a second process: nothing imported yet
+    monkeypatch.setattr(symbolic.Declaration, "source", None)  # and nothing may be generated
+    second = declare_crane().build(tmp_path)
+    assert second.path == first.path and second.key == first.key
+    again = os.stat(second.path)
+    assert (again.st_ino, again.st_mtime_ns, again.st_size) == (stat.st_ino, stat.st_mtime_ns, stat.st_size)
+    assert second.module is not first.module
+
+
+def test_a_file_without_its_key_is_regenerated(tmp_path):
+    d = declare_crane()
+    path = tmp_path / f"crane_declared_{d.key()}.py"
+    path.write_text("half a file")
+    gen = d.build(tmp_path)
+    assert gen.path == path and path.read_text().startswith("# ctc-gym generated kernels")
+    assert not [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")]  # no temporary file left
+
+
+def test_the_key_is_the_declaration_not_the_object():
+    assert declare_uav().key() == declare_uav().key()
+    other = declare_cartpole()
+    assert other.key() != declare_crane().key()
+    assert declare_cartpole().source() == declare_cartpole().source()
+
+
+# ---------------------------------------------------------------------------------- end to end
+@pytest.fixture(scope="module")
+def declared_ids(cartpole_class):
+    system = System(
+        name="cartpole_declared",
+        stem="CartPoleDeclared",
+        model=cartpole_class,
+        title=CARTPOLE.title,
+        description=CARTPOLE.description,
+        outputs=CARTPOLE.outputs,
+        derived=CARTPOLE.derived,
+        friction=CARTPOLE.friction,
+        param_units=cartpole_class.param_units,
+        scene=CARTPOLE.scene,
+    )
+    ids = ctc_gym.register_system(system)
+    yield ids
+    REGISTRY.pop(system.name)
+    for env_id in ids:
+        gym.registry.pop(env_id, None)
+
+
+def test_an_env_on_the_declared_cartpole_steps_as_the_hand_written_one(declared_ids):
+    assert "CartPoleDeclaredNatCoordResidual-v1" in declared_ids
+    kwargs = {"model": {"m2": 1.2}, "friction": {"viscous": 0.3, "coulomb": 0.2, "smoothing": 0.01}}
+    declared = gym.make("CartPoleDeclaredNatCoordResidual-v1", **kwargs)
+    hand = gym.make("CartPoleNatCoordResidual-v1", **kwargs)
+    od, _ = declared.reset(seed=11)
+    oh, _ = hand.reset(seed=11)
+    np.testing.assert_allclose(od, oh, rtol=RTOL, atol=0)
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        action = rng.uniform(-1, 1, declared.action_space.shape).astype(np.float32)
+        od, rd, td, _, infod = declared.step(action)
+        oh, rh, th, _, infoh = hand.step(action)
+        np.testing.assert_allclose(od, oh, rtol=1e-6, atol=0)  # float32 observations
+        _close("plant q", declared.unwrapped._sim.q[0], hand.unwrapped._sim.q[0])
+        _close("force", np.atleast_1d(infod["force_applied"]), np.atleast_1d(infoh["force_applied"]))
+        assert math.isclose(rd, rh, rel_tol=RTOL, abs_tol=1e-15) and td == th
