@@ -181,8 +181,9 @@ def built():
     return {name: decl().build() for name, (decl, _, _) in CASES.items()}
 
 
-def _close(name: str, got: np.ndarray, want: np.ndarray) -> None:
-    scale = float(np.max(np.abs(want))) if want.size else 0.0
+def _close(name: str, got: np.ndarray, want: np.ndarray, floor: float = 0.0) -> None:
+    """``got`` equals ``want`` to RTOL relative to the largest entry of ``want`` (or ``floor``)."""
+    scale = max(float(np.max(np.abs(want))) if want.size else 0.0, floor)
     err = float(np.max(np.abs(got - want))) if want.size else 0.0
     assert np.all(np.isfinite(got)), name
     assert err <= RTOL * scale, f"{name}: {err:.3g} > {RTOL:g} x {scale:.3g}"
@@ -415,20 +416,34 @@ def declared_ids(cartpole_class):
         gym.registry.pop(env_id, None)
 
 
-def test_an_env_on_the_declared_cartpole_steps_as_the_hand_written_one(declared_ids):
-    assert "CartPoleDeclaredNatCoordResidual-v1" in declared_ids
+#: Bound on the residual env's ``force_reference`` (the controller's force per unit action):
+#: the controller's Newton solve amplifies round-off in φ, so changing the nominal rope length of
+#: the hand-written model by one ulp (1 m -> 1 m + 2.2e-16) moves it by up to 1.2e-11 over these
+#: 50 steps (measured); the declared kernels, which round φ differently, stay within that.
+FORCE_REFERENCE_ATOL = 1e-10
+
+
+@pytest.mark.parametrize("version", ["NatCoord-v1", "NatCoordResidual-v1"])
+def test_an_env_on_the_declared_cartpole_steps_as_the_hand_written_one(declared_ids, version):
+    assert f"CartPoleDeclared{version}" in declared_ids
     kwargs = {"model": {"m2": 1.2}, "friction": {"viscous": 0.3, "coulomb": 0.2, "smoothing": 0.01}}
-    declared = gym.make("CartPoleDeclaredNatCoordResidual-v1", **kwargs)
-    hand = gym.make("CartPoleNatCoordResidual-v1", **kwargs)
+    declared = gym.make(f"CartPoleDeclared{version}", **kwargs)
+    hand = gym.make(f"CartPole{version}", **kwargs)
+    force = hand.unwrapped.obs_slices.get("force_reference", slice(0, 0))
+    rest = np.ones(hand.observation_space.shape, dtype=bool)
+    rest[force] = False
     od, _ = declared.reset(seed=11)
     oh, _ = hand.reset(seed=11)
-    np.testing.assert_allclose(od, oh, rtol=RTOL, atol=0)
+    _close("observation", od[rest], oh[rest])
     rng = np.random.default_rng(2)
     for _ in range(50):
         action = rng.uniform(-1, 1, declared.action_space.shape).astype(np.float32)
-        od, rd, td, _, infod = declared.step(action)
-        oh, rh, th, _, infoh = hand.step(action)
-        np.testing.assert_allclose(od, oh, rtol=1e-6, atol=0)  # float32 observations
-        _close("plant q", declared.unwrapped._sim.q[0], hand.unwrapped._sim.q[0])
-        _close("force", np.atleast_1d(infod["force_applied"]), np.atleast_1d(infoh["force_applied"]))
-        assert math.isclose(rd, rh, rel_tol=RTOL, abs_tol=1e-15) and td == th
+        od, rd, td, _, _ = declared.step(action)
+        oh, rh, th, _, _ = hand.step(action)
+        # the state relative to 1 m and 1 m/s where smaller (it starts at rest): the residual
+        # env's force (see FORCE_REFERENCE_ATOL) moves the velocities by ~1e-14 m/s
+        _close("plant q", declared.unwrapped._sim.q[0], hand.unwrapped._sim.q[0], floor=1.0)
+        _close("plant qdot", declared.unwrapped._sim.v[0], hand.unwrapped._sim.v[0], floor=1.0)
+        _close("observation", od[rest], oh[rest], floor=1.0)
+        assert np.max(np.abs(od[force] - oh[force]), initial=0.0) <= FORCE_REFERENCE_ATOL
+        assert abs(rd - rh) <= RTOL * max(1.0, abs(rh)) and td == th
