@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import math
 import os
+from pathlib import Path
 
 import gymnasium as gym
 import numpy as np
@@ -447,3 +448,42 @@ def test_an_env_on_the_declared_cartpole_steps_as_the_hand_written_one(declared_
         _close("observation", od[rest], oh[rest], floor=1.0)
         assert np.max(np.abs(od[force] - oh[force]), initial=0.0) <= FORCE_REFERENCE_ATOL
         assert abs(rd - rh) <= RTOL * max(1.0, abs(rh)) and td == th
+
+
+def test_a_declared_general_servo_system_gets_its_servo_and_units():
+    from ctc_gym.models.shaft import SYSTEM as SHAFT
+
+    d = declare_shaft()
+    model = d.model_class(
+        default_gains=ElasticShaftModel.default_gains, bases=(ElasticShaftModel,), class_name="DeclaredShaft"
+    )
+    assert model.controlled == () and model.servo_kernels.period == (2 * math.pi,)
+    system = d.system(
+        model,
+        name="shaft_declared",
+        stem="ShaftDeclared",
+        title="t",
+        description="d",
+        outputs={"theta2": 0.01},
+        derived=SHAFT.derived,
+    )
+    assert system.servo is model.servo_kernels and system.param_units == SHAFT.param_units
+    assert system.outputs[0].unit == "rad" and system.outputs[0].scale == 0.01
+    with pytest.raises(ValueError, match=r"^shaft_declared.system: outputs \['x9'\] are not outputs"):
+        d.system(model, name="s", stem="S", title="t", description="d", outputs={"x9": 0.01})
+    with pytest.raises(ValueError, match="model must be a class made by this declaration"):
+        d.system(ElasticShaftModel, name="s", stem="S", title="t", description="d", outputs={})
+
+
+def test_the_documented_example_runs(tmp_path, monkeypatch):
+    text = (Path(__file__).resolve().parents[1] / "docs" / "symbolic.md").read_text()
+    block = text.split("```python\n", 1)[1].split("```", 1)[0]
+    monkeypatch.setenv(symbolic.CACHE_ENV, str(tmp_path))
+    scope: dict = {}
+    exec(compile(block, "docs/symbolic.md", "exec"), scope)
+    model = scope["model"]
+    hand = CartPoleModel(m2=1.3)
+    np.testing.assert_array_equal(model.mass_matrix, hand.mass_matrix)
+    assert model.generated.path.parent == tmp_path
+    q = np.array([0.1, 0.4, -0.9])
+    np.testing.assert_allclose(model.phi_q(q), hand.phi_q(q), rtol=RTOL)
