@@ -487,3 +487,60 @@ def test_the_documented_example_runs(tmp_path, monkeypatch):
     assert model.generated.path.parent == tmp_path
     q = np.array([0.1, 0.4, -0.9])
     np.testing.assert_allclose(model.phi_q(q), hand.phi_q(q), rtol=RTOL)
+
+
+_SECOND_PROCESS = r"""
+import json, sys
+import numpy as np
+sys.path.insert(0, sys.argv[1])
+from test_symbolic import declare_crane
+gen = declare_crane().build(sys.argv[2])
+q, v, p = np.ones(4), np.ones(4), np.ones(7)
+gen.kernels.gen_force_jac(q, v, p, np.empty((4, 4)), np.empty((4, 4)))
+gen.kernels.phi_q(q, p, np.empty((1, 4)))
+stats = [gen.kernels.gen_force_jac.stats, gen.kernels.phi_q.stats]
+hits, misses = (sum(len(getattr(s, k)) for s in stats) for k in ("cache_hits", "cache_misses"))
+print(json.dumps({"hits": hits, "misses": misses}))
+"""
+
+
+def test_a_second_process_loads_the_kernels_from_numbas_cache(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "numba"))
+    args = [sys.executable, "-c", _SECOND_PROCESS, str(Path(__file__).parent), str(tmp_path / "gen")]
+    runs = [
+        json.loads(subprocess.run(args, env=env, capture_output=True, text=True, check=True).stdout)
+        for _ in "ab"
+    ]
+    assert runs[0] == {"hits": 0, "misses": 2}  # the first process compiles
+    assert runs[1] == {"hits": 2, "misses": 0}  # the second loads both kernels from the cache
+
+
+def test_a_system_without_constraints_is_generated(tmp_path):
+    """Two carts and a spring (m = 0): the constraint kernels write nothing, Q is the spring's."""
+    d = symbolic.Declaration("two_carts")
+    x1, x2 = d.coordinates(x1="m", x2="m")
+    v1, v2 = d.velocities
+    m1 = d.parameter("m1", 1.0, MASS_RANGE, "kg")
+    m2 = d.parameter("m2", 2.0, MASS_RANGE, "kg")
+    k = d.parameter("k", 10.0, (0.0, 1e4), "N/m")
+    (F,) = d.inputs(F="N")
+    d.kinetic_energy((m1 * v1**2 + m2 * v2**2) / 2)
+    d.potential_energy(k * (x2 - x1) ** 2 / 2)
+    d.input_power(F * v1)
+    d.controlled(x2)
+    d.derived("stretch", x2 - x1, "m")
+    model = d.model_class(default_gains=((8.0, 0.8), (20.0, 4.0)), cache_dir=tmp_path)()
+    q = np.array([[0.1, 0.5], [0.0, -0.2]])
+    assert model.m == 0 and model.phi(q).shape == (2, 0) and model.phi_q(q).shape == (2, 0, 2)
+    np.testing.assert_allclose(
+        model.gen_force(q, 0 * q), 10.0 * (q[:, 1:] - q[:, :1]) * [1.0, -1.0], rtol=RTOL
+    )
+    out = np.full((2, 2), np.nan)
+    model.kernels.contraction(q[0], np.zeros(0), np.ones(1), model.params, out)  # −∂(H u)/∂q: H constant
+    np.testing.assert_array_equal(out, np.zeros((2, 2)))
+    np.testing.assert_array_equal(model.mass_matrix, np.diag([1.0, 2.0]))
+    np.testing.assert_allclose(model.derived(q)["stretch"], q[:, 1] - q[:, 0], rtol=RTOL)
