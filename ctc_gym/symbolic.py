@@ -62,7 +62,7 @@ Caching
 The generated source is a real Python file, ``<cache>/<name>_<key>.py``, where ``key`` hashes a
 deterministic text of the declaration (the expressions in ``sympy.srepr`` form with the
 coordinates, velocities, parameters, inputs renamed ``q_i``, ``v_i``, ``p_i``, ``u_i``; the
-names; the SymPy version; this module's source). The file is written once, atomically (a
+names; the SymPy version; the source of the functions that write the file). The file is written once, atomically (a
 temporary file, then a hard link or rename onto the final name: a second process sees either no
 file or the whole file) and imported with :mod:`importlib`; its kernels are
 ``@njit(cache=True)``, so numba's on-disk cache (keyed by the file's path and modification time)
@@ -832,6 +832,7 @@ class Declaration:
             or not issubclass(bases[0], NatCoordModel)
         ):
             raise ValueError(f"{self.name}.model_class: bases must start with a NatCoordModel subclass")
+        self._check_bases(bases)
         gen = self.build(cache_dir)
         params = self.parameters
         mass_fn, derived_fn = gen.mass_matrix, gen.derived
@@ -924,6 +925,26 @@ class Declaration:
             "generated": gen,
         }
         return type(class_name, bases, namespace)
+
+    def _check_bases(self, bases: tuple[type, ...]) -> None:
+        """A base class that names its coordinates, inputs or parameters (a hand-written model
+        whose reference is reused) reads them by position: the declaration must match it."""
+        mine = {
+            "coordinate_names": self.coordinate_names,
+            "input_names": tuple(i.name for i in self._inputs),
+            "param_names": tuple(p.name for p in self._params),
+            "num_constraints": self.m,
+        }
+        for base_cls in bases:
+            for attr, value in mine.items():
+                theirs = getattr(base_cls, attr, None)
+                if theirs is None:  # NatCoordModel only annotates them
+                    continue
+                if (theirs if attr == "num_constraints" else tuple(theirs)) != value:
+                    raise ValueError(
+                        f"{self.name}.model_class: bases {base_cls.__name__}.{attr} is {theirs!r}; "
+                        f"the declaration has {value!r}"
+                    )
 
     def system(self, model: type[NatCoordModel], **task: Any) -> System:
         """A :class:`~ctc_gym.models.base.System` of ``model`` (from :meth:`model_class`) with
@@ -1024,10 +1045,27 @@ _SOURCE_DIGEST: list[str] = []
 
 
 def _source_digest() -> str:
-    """A hash of this module's source: how the code is generated is part of every key."""
+    """A hash of the source of what writes the generated file (the derivation, the code
+    writers, the printers): how the code is generated is part of every key. The declaration
+    checks and the model class are left out, so editing them does not regenerate (and
+    recompile) every file."""
     if not _SOURCE_DIGEST:
-        with open(__file__, "rb") as fh:
-            _SOURCE_DIGEST.append(hashlib.sha256(fh.read()).hexdigest()[:16])
+        writers = (
+            Declaration._canonical,
+            Declaration._derive,
+            Declaration.source,
+            _body,
+            _symbol_order,
+            _code,
+            _numpy_derived,
+            _Printer,
+            _NumpyPrinter,
+            _printer,
+        )
+        h = hashlib.sha256(_HEADER.encode())
+        for obj in writers:
+            h.update(inspect.getsource(obj).encode())
+        _SOURCE_DIGEST.append(h.hexdigest()[:16])
     return _SOURCE_DIGEST[0]
 
 

@@ -544,3 +544,13 @@ def test_a_system_without_constraints_is_generated(tmp_path):
     np.testing.assert_array_equal(out, np.zeros((2, 2)))
     np.testing.assert_array_equal(model.mass_matrix, np.diag([1.0, 2.0]))
     np.testing.assert_allclose(model.derived(q)["stretch"], q[:, 1] - q[:, 0], rtol=RTOL)
+
+
+def test_a_base_class_whose_names_differ_is_refused(tmp_path):
+    """A hand-written base reads its parameters by position: a declaration in another order would
+    give its reference the wrong values."""
+    d = declare_crane()
+    with pytest.raises(
+        ValueError, match=r"^crane_declared.model_class: bases CartPoleModel.coordinate_names is"
+    ):
+        d.model_class(default_gains=CraneHoistModel.default_gains, bases=(CartPoleModel,), cache_dir=tmp_path)
