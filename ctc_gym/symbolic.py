@@ -60,15 +60,16 @@ names the field (``"d.parameter m1: default 0 is outside its range [0.001, 10000
 Caching
 -------
 The generated source is a real Python file, ``<cache>/<name>_<key>.py``, where ``key`` hashes a
-deterministic text of the declaration (the expressions in ``sympy.srepr`` form with the
-coordinates, velocities, parameters, inputs renamed ``q_i``, ``v_i``, ``p_i``, ``u_i``; the
-names; the SymPy version; the source of the functions that write the file). The file is written once, atomically (a
-temporary file, then a hard link or rename onto the final name: a second process sees either no
-file or the whole file) and imported with :mod:`importlib`; its kernels are
-``@njit(cache=True)``, so numba's on-disk cache (keyed by the file's path and modification time)
-holds across processes, and a second process reads the file instead of deriving anything. A file
-whose header does not carry its key is regenerated. The cache folder is ``cache_dir=``, else
-``$CTC_GYM_SYMBOLIC_CACHE``, else ``$XDG_CACHE_HOME/ctc-gym/symbolic`` (``~/.cache/...``).
+deterministic text of the declaration: the expressions in ``sympy.srepr`` form with the
+coordinates, velocities, parameters and inputs renamed ``q_i``, ``v_i``, ``p_i``, ``u_i``; the
+names; the SymPy version; the source of the functions that write the file. The file is written
+once, atomically (a temporary file, then a hard link or rename onto the final name: a second
+process sees either no file or the whole file), and imported with :mod:`importlib`. Its kernels
+are ``@njit(cache=True)``, so numba's on-disk cache (keyed by the file's path and modification
+time) holds across processes, and a second process reads the file instead of deriving anything.
+A file whose first line does not carry its key is regenerated. The cache folder is
+``cache_dir=``, else ``$CTC_GYM_SYMBOLIC_CACHE``, else ``$XDG_CACHE_HOME/ctc-gym/symbolic``
+(``~/.cache/...``).
 
 The plant and controller kernels specialised for a generated model are tagged by a hash of the
 generated file (:func:`ctc_gym._jit.source_tag`), so they too are compiled once and reloaded from

@@ -4,6 +4,8 @@ The cart-pole, the crane, the planar quadrotor and the elastic shaft are declare
 V, D, φ and the inputs' power; their generated kernels, mass matrices, derived quantities,
 servo output and parameter checks must equal the hand-written ones in ``ctc_gym/models/``,
 which are the independent check. Comparisons are relative to the largest entry of each output.
+The kernel comparisons are marked ``boundscheck``: CI also runs them with ``NUMBA_BOUNDSCHECK=1``,
+where a generated kernel that writes past an output fails.
 """
 
 from __future__ import annotations
@@ -190,6 +192,7 @@ def _close(name: str, got: np.ndarray, want: np.ndarray, floor: float = 0.0) -> 
     assert err <= RTOL * scale, f"{name}: {err:.3g} > {RTOL:g} x {scale:.3g}"
 
 
+@pytest.mark.boundscheck
 @pytest.mark.parametrize("name", sorted(CASES))
 def test_the_generated_kernels_equal_the_hand_written_ones(name, built):
     _, cls, draw = CASES[name]
@@ -236,6 +239,7 @@ def test_the_mass_matrix_and_the_numpy_derived_quantities_equal(name, built):
         _close(f"{name}.derived[{key}]", got[key], want[key])
 
 
+@pytest.mark.boundscheck
 def test_the_generated_servo_output_equals_the_angle_servo(built):
     gen, hand = built["shaft"].servo, angle_servo(-1, -1, 2, 3)
     assert gen.period == hand.period == (2 * math.pi,)
