@@ -55,7 +55,7 @@ Declaring a system
 A model's analytical reference is not derived: give it by subclassing (``bases=``).
 
 Every declaration method checks its input at once and raises a one-line ``ValueError`` that
-names the field (``"d.parameter m1: default 0 is outside its range [0.001, 10000]"``).
+names the field (``"cartpole_sym.parameter 'm1': default must be in [0.001, 10000]; got 0.0"``).
 
 Caching
 -------
