@@ -278,7 +278,7 @@ class Declaration:
     def _names(self) -> set[str]:
         names = {c.name for c in self._coords} | {p.name for p in self._params}
         names |= {i.name for i in self._inputs} | {str(v) for v in self._v}
-        return names | {"prefix"}
+        return names | {"prefix", "self"}
 
     def coordinates(self, **units: str) -> tuple[sp.Symbol, ...]:
         """Declare the descriptor coordinates q, in order, as ``name="unit"`` keywords; returns
@@ -375,6 +375,13 @@ class Declaration:
         bad = expr.free_symbols - ok
         if bad:
             names = sorted(str(s) for s in bad)
+            mine = set().union(*kinds.values())
+            twins = sorted(str(s) for s in bad - mine if str(s) in self._names())
+            if twins:  # a Symbol made elsewhere: same name, other assumptions
+                raise ValueError(
+                    f"{self.name}.{field}: {twins} are not the declaration's symbols (use the ones "
+                    "coordinates(), velocities, parameter() and inputs() return)"
+                )
             what = ", ".join(words[k] for k in allowed)
             raise ValueError(f"{self.name}.{field}: may depend only on the {what}; it holds {names}")
 

@@ -334,6 +334,11 @@ def _bad(step):
         (lambda d, x, z: (d.inputs(F="N"), d.controlled("w")), "controlled: 'w' is not a coordinate"),
         (lambda d, x, z: d.derived("not a name", x, "m"), "derived 'not a name': a name must be"),
         (lambda d, x, z: d.coordinates(y="m"), "coordinates: already declared"),
+        (lambda d, x, z: d.potential_energy(sp.Symbol("x")), "['x'] are not the declaration's symbols"),
+        (
+            lambda d, x, z: d.parameter("prefix", 1.0, (0.0, 2.0), "-"),
+            "parameter 'prefix': the name is taken",
+        ),
     ],
 )
 def test_a_bad_declaration_is_refused_at_once_naming_the_field(step, message):
