@@ -563,3 +563,27 @@ def test_a_base_class_whose_names_differ_is_refused(tmp_path):
         ValueError, match=r"^crane_declared.model_class: bases CartPoleModel.coordinate_names is"
     ):
         d.model_class(default_gains=CraneHoistModel.default_gains, bases=(CartPoleModel,), cache_dir=tmp_path)
+
+
+def test_the_generated_text_does_not_depend_on_the_hash_seed():
+    """Keys and sources are the same in every process (SymPy's ordering is by structure, not by
+    Python's randomised string hashes)."""
+    import subprocess
+    import sys
+
+    code = (
+        "import hashlib, sys; sys.path.insert(0, sys.argv[1]); import test_symbolic as T; "
+        "decls = [f() for f in (T.declare_cartpole, T.declare_uav, T.declare_shaft)]; "
+        "print(hashlib.sha256(''.join(d.key() + d.source() for d in decls).encode()).hexdigest())"
+    )
+    digests = {
+        subprocess.run(
+            [sys.executable, "-c", code, str(Path(__file__).parent)],
+            env=dict(os.environ, PYTHONHASHSEED=seed),
+            capture_output=True,
+            text=True,
+            check=True,
+        ).stdout
+        for seed in ("1", "2")
+    }
+    assert len(digests) == 1
