@@ -782,9 +782,9 @@ class Declaration:
     def model_class(
         self,
         *,
-        default_gains: tuple[Sequence[float], Sequence[float]],
-        default_force_scale: float = 10.0,
-        default_residual_fraction: float = 0.1,
+        default_gains: tuple[Sequence[float], Sequence[float]] | None = None,
+        default_force_scale: float | None = None,
+        default_residual_fraction: float | None = None,
         bases: tuple[type, ...] = (NatCoordModel,),
         class_name: str | None = None,
         cache_dir: str | os.PathLike | None = None,
@@ -797,8 +797,10 @@ class Declaration:
         outside its range raises ``ValueError: <prefix>.<name> must be in [low, high]; got x``.
 
         Args:
-            default_gains: (K_P, K_D) diagonals, n entries each.
-            default_force_scale, default_residual_fraction: see ``NatCoordModel``.
+            default_gains: (K_P, K_D) diagonals, n entries each; None: the base's (required if
+                the base has none).
+            default_force_scale, default_residual_fraction: see ``NatCoordModel``; None: the
+                base's (``NatCoordModel``: 10 and 0.1).
             bases: the base classes (a ``NatCoordModel`` subclass first, e.g. one that provides
                 ``analytical_reference`` and ``trajectory_from_dict``).
             class_name: the class's name (default: the declaration's name in CamelCase +
@@ -808,6 +810,20 @@ class Declaration:
         """
         self._complete()
         n = self.n
+        if (
+            not bases
+            or not all(isinstance(b, type) for b in bases)
+            or not issubclass(bases[0], NatCoordModel)
+        ):
+            raise ValueError(f"{self.name}.model_class: bases must start with a NatCoordModel subclass")
+        if default_gains is None:
+            default_gains = getattr(bases[0], "default_gains", None)
+            if default_gains is None:
+                raise ValueError(f"{self.name}.model_class: give default_gains (K_P, K_D), {n} entries each")
+        if default_force_scale is None:
+            default_force_scale = bases[0].default_force_scale
+        if default_residual_fraction is None:
+            default_residual_fraction = bases[0].default_residual_fraction
         try:
             kp, kd = default_gains
         except (TypeError, ValueError):
@@ -834,12 +850,6 @@ class Declaration:
                 raise ValueError(
                     f"{self.name}.model_class: {label} must be a finite number > 0; got {short_repr(x)}"
                 )
-        if (
-            not bases
-            or not all(isinstance(b, type) for b in bases)
-            or not issubclass(bases[0], NatCoordModel)
-        ):
-            raise ValueError(f"{self.name}.model_class: bases must start with a NatCoordModel subclass")
         self._check_bases(bases)
         gen = self.build(cache_dir)
         params = self.parameters

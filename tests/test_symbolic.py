@@ -353,6 +353,7 @@ def test_a_bad_declaration_is_refused_at_once_naming_the_field(step, message):
         ("no mass", "bad: declare the kinetic_energy or the mass_matrix"),
         ("no outputs", "bad: declare the outputs"),
         ("bad gains", "bad.model_class: default_gains K_P must be 2 finite entries >= 0"),
+        ("no gains", "bad.model_class: give default_gains (K_P, K_D), 2 entries each"),
         ("indefinite", "model: the mass matrix is not positive definite at m=1"),
     ],
 )
@@ -366,7 +367,7 @@ def test_an_incomplete_declaration_is_refused_when_built(what, message, tmp_path
         d.mass_matrix(sp.diag(m, m - 1 if what == "indefinite" else m))
     if what != "no outputs":
         d.controlled(z)
-    gains = ((1.0,), (1.0, 1.0)) if what == "bad gains" else ((1.0, 1.0), (1.0, 1.0))
+    gains = {"bad gains": ((1.0,), (1.0, 1.0)), "no gains": None}.get(what, ((1.0, 1.0), (1.0, 1.0)))
     with pytest.raises(ValueError) as err:
         d.model_class(default_gains=gains, cache_dir=tmp_path)(m=1.0)
     assert message in str(err.value) and "\n" not in str(err.value)
@@ -463,10 +464,10 @@ def test_a_declared_general_servo_system_gets_its_servo_and_units():
     from ctc_gym.models.shaft import SYSTEM as SHAFT
 
     d = declare_shaft()
-    model = d.model_class(
-        default_gains=ElasticShaftModel.default_gains, bases=(ElasticShaftModel,), class_name="DeclaredShaft"
-    )
+    model = d.model_class(bases=(ElasticShaftModel,), class_name="DeclaredShaft")
     assert model.controlled == () and model.servo_kernels.period == (2 * math.pi,)
+    for attr in ("default_gains", "default_force_scale", "default_residual_fraction"):  # the base's
+        assert getattr(model, attr) == getattr(ElasticShaftModel, attr)
     system = d.system(
         model,
         name="shaft_declared",
