@@ -588,3 +588,48 @@ def test_the_generated_text_does_not_depend_on_the_hash_seed():
         for seed in ("1", "2")
     }
     assert len(digests) == 1
+
+
+def test_the_declared_cartpoles_vector_env_steps_as_the_hand_written_one(declared_ids):
+    declared, hand = (
+        gym.make_vec(f"{stem}NatCoordResidual-v1", num_envs=3, vectorization_mode="vector_entry_point")
+        for stem in ("CartPoleDeclared", "CartPole")
+    )
+    rest = np.ones(hand.single_observation_space.shape, dtype=bool)
+    rest[gym.make("CartPoleNatCoordResidual-v1").unwrapped.obs_slices["force_reference"]] = False
+    od, _ = declared.reset(seed=3)
+    oh, _ = hand.reset(seed=3)
+    rng = np.random.default_rng(1)
+    for _ in range(30):
+        action = rng.uniform(-1, 1, (3, 1)).astype(np.float32)
+        od, rd, _, _, _ = declared.step(action)
+        oh, rh, _, _, _ = hand.step(action)
+        _close("observation", od[:, rest], oh[:, rest], floor=1.0)
+        assert np.max(np.abs(od[:, ~rest] - oh[:, ~rest])) <= FORCE_REFERENCE_ATOL
+        _close("reward", rd, rh, floor=1.0)
+
+
+@pytest.mark.expensive  # compiles the general-servo controller for the declared shaft (~100 s CPU)
+def test_an_env_on_the_declared_shaft_steps_as_the_hand_written_one():
+    from ctc_gym.models.shaft import SYSTEM as SHAFT
+
+    d = declare_shaft()
+    model = d.model_class(bases=(ElasticShaftModel,), class_name="DeclaredShaft")
+    task = {k: getattr(SHAFT, k) for k in ("title", "description", "outputs", "derived", "servo_level")}
+    system = d.system(model, name="shaft_declared", stem="ShaftDeclared", **task)
+    ids = ctc_gym.register_system(system)
+    try:
+        declared = gym.make("ShaftDeclaredNatCoordResidual-v1")
+        hand = gym.make("ElasticShaftNatCoordResidual-v1")
+        _close("observation", declared.reset(seed=5)[0], hand.reset(seed=5)[0], floor=1.0)
+        rng = np.random.default_rng(1)
+        for _ in range(50):
+            action = rng.uniform(-1, 1, (1,)).astype(np.float32)
+            od, rd, td, _, _ = declared.step(action)
+            oh, rh, th, _, _ = hand.step(action)
+            _close("observation", od, oh, floor=1.0)  # measured: within 1.1e-16
+            assert abs(rd - rh) <= RTOL * max(1.0, abs(rh)) and td == th
+    finally:
+        REGISTRY.pop(system.name)
+        for env_id in ids:
+            gym.registry.pop(env_id, None)
