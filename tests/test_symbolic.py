@@ -1,11 +1,11 @@
 """Systems declared by their energies (ctc_gym.symbolic) against the hand-written models.
 
-The cart-pole, the crane, the planar quadrotor and the elastic shaft are declared here from T,
-V, D, φ and the inputs' power; their generated kernels, mass matrices, derived quantities,
-servo output and parameter checks must equal the hand-written ones in ``ctc_gym/models/``,
-which are the independent check. Comparisons are relative to the largest entry of each output.
-The kernel comparisons are marked ``boundscheck``: CI also runs them with ``NUMBA_BOUNDSCHECK=1``,
-where a generated kernel that writes past an output fails.
+The cart-pole, the crane, the planar quadrotor, the elastic shaft and the ACROBOTER are declared
+here from T, V, D, φ and the inputs' power; their generated kernels, mass matrices, derived
+quantities, servo output and parameter checks must equal the hand-written ones in
+``ctc_gym/models/``, which are the independent check. Comparisons are relative to the largest
+entry of each output. The kernel comparisons are marked ``boundscheck``: CI also runs them with
+``NUMBA_BOUNDSCHECK=1``, where a generated kernel that writes past an output fails.
 """
 
 from __future__ import annotations
@@ -21,6 +21,7 @@ import sympy as sp
 
 import ctc_gym
 from ctc_gym import symbolic
+from ctc_gym.models.acroboter import AcroboterModel
 from ctc_gym.models.base import (
     COULOMB_RANGE,
     GRAVITY_RANGE,
@@ -137,6 +138,50 @@ def declare_shaft() -> symbolic.Declaration:
     return d
 
 
+def declare_acroboter() -> symbolic.Declaration:
+    from ctc_gym.models import acroboter as hw
+
+    d = symbolic.Declaration("acroboter_declared")
+    xA, xC, zC, l0, xG, zG, xB, zB, l1, l2 = d.coordinates(
+        xA="m", xC="m", zC="m", l0="m", xG="m", zG="m", xB="m", zB="m", l1="m", l2="m"
+    )
+    vA, vCx, vCz, vl0, vGx, vGz, vBx, vBz, vl1, vl2 = d.velocities
+    mA = d.parameter("m_A", 5.0, MASS_RANGE, "kg")
+    mC = d.parameter("m_C", 0.5, MASS_RANGE, "kg")
+    mw0 = d.parameter("m_w0", 0.1, MASS_RANGE, "kg")
+    m = d.parameter("m", 2.0, MASS_RANGE, "kg")
+    J = d.parameter("J", 0.05, hw.INERTIA_RANGE, "kg m^2")
+    dd = d.parameter("d", 0.15, hw.ARM_RANGE, "m")
+    a = d.parameter("a", 0.15, hw.SPACING_RANGE, "m")
+    b = d.parameter("b", 0.15, hw.HEIGHT_RANGE, "m")
+    mw1 = d.parameter("m_w1", 0.1, MASS_RANGE, "kg")
+    mw2 = d.parameter("m_w2", 0.1, MASS_RANGE, "kg")
+    g = d.parameter("g", 9.81, GRAVITY_RANGE, "m/s^2")
+    FA, W0, W1, W2, T = d.inputs(FA="N", W0="N", W1="N", W2="N", T="N")
+    G, B, C = sp.Matrix([xG, zG]), sp.Matrix([xB, zB]), sp.Matrix([xC, zC])
+    vG, vB = sp.Matrix([vGx, vGz]), sp.Matrix([vBx, vBz])
+    eb = (B - G) / dd
+    en = sp.Matrix([-eb[1], eb[0]])  # the body normal, R90 e_b
+    w1, w2 = G - a * eb + b * en - C, G + a * eb + b * en - C  # P_i − C
+    d.kinetic_energy(
+        (mA * vA**2 + mC * (vCx**2 + vCz**2) + mw0 * vl0**2 + m * vG.dot(vG)) / 2
+        + J / dd**2 * (vB - vG).dot(vB - vG) / 2
+        + (mw1 * vl1**2 + mw2 * vl2**2) / 2
+    )
+    d.potential_energy(mC * g * zC + m * g * zG)
+    d.constraints(
+        ((xC - xA) ** 2 + zC**2 - l0**2) / 2,
+        (w1.dot(w1) - l1**2) / 2,
+        (w2.dot(w2) - l2**2) / 2,
+        ((B - G).dot(B - G) - dd**2) / 2,
+    )
+    d.input_power(FA * vA + W0 * vl0 + W1 * vl1 + W2 * vl2 + T * eb.dot(vG))  # the fan pushes G along e_b
+    d.controlled(xA, l0, xG, zG, zB)
+    d.derived("theta", sp.atan2(zB - zG, xB - xG), "rad")
+    d.derived("psi", sp.atan2(xC - xA, -zC), "rad")
+    return d
+
+
 # ---------------------------------------------------------------------------------- random samples
 def _cart_params(rng, extra: float) -> np.ndarray:
     m1, m2 = rng.uniform(0.1, 5.0, 2)
@@ -170,11 +215,24 @@ def _state_shaft(rng):
     return rng.uniform(-2, 2, 4), rng.uniform(-3, 3, 4), p
 
 
+def _state_acroboter(rng):
+    masses = rng.uniform(0.1, 5.0, 4)
+    geometry = [
+        rng.uniform(1e-3, 1.0),
+        rng.uniform(0.05, 1.0),
+        rng.uniform(0.05, 1.0),
+        rng.uniform(-0.5, 0.5),
+    ]
+    p = np.array([*masses, *geometry, *rng.uniform(0.1, 5.0, 2), rng.uniform(1.0, 20.0)])
+    return rng.uniform(-2, 2, 10), rng.uniform(-3, 3, 10), p
+
+
 CASES = {
     "cartpole": (declare_cartpole, CartPoleModel, _state_cartpole),
     "crane": (declare_crane, CraneHoistModel, _state_crane),
     "uav": (declare_uav, PlanarQuadrotorModel, _state_uav),
     "shaft": (declare_shaft, ElasticShaftModel, _state_shaft),
+    "acroboter": (declare_acroboter, AcroboterModel, _state_acroboter),
 }
 
 
