@@ -691,3 +691,20 @@ def test_an_env_on_the_declared_shaft_steps_as_the_hand_written_one():
         REGISTRY.pop(system.name)
         for env_id in ids:
             gym.registry.pop(env_id, None)
+
+
+def test_processes_building_at_once_share_one_complete_file(tmp_path):
+    import subprocess
+    import sys
+
+    code = (
+        "import os, sys; sys.path.insert(0, sys.argv[1]); from test_symbolic import declare_uav; "
+        "gen = declare_uav().build(sys.argv[2]); print(gen.path, os.stat(gen.path).st_ino)"
+    )
+    args = [sys.executable, "-c", code, str(Path(__file__).parent), str(tmp_path)]
+    procs = [subprocess.Popen(args, stdout=subprocess.PIPE, text=True) for _ in range(4)]
+    outputs = {p.communicate(timeout=300)[0] for p in procs}
+    assert all(p.returncode == 0 for p in procs)
+    assert len(outputs) == 1  # one path, one inode: nobody replaced another's file
+    files = [p.name for p in tmp_path.iterdir() if p.name != "__pycache__"]
+    assert files == [Path(outputs.pop().split()[0]).name]  # and no temporary file left
