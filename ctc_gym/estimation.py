@@ -43,10 +43,12 @@ from ._validation import in_range, short_repr
 KINDS = ("kalman", "kalman+disturbance")
 #: ``process_noise`` range [coordinate units / s²].
 PROCESS_NOISE_RANGE = (0.0, 1e3)
-#: ``disturbance_walk`` range [fraction of force_scale per control step].
+#: ``disturbance_walk`` range [fraction of the input scale per control step].
 DISTURBANCE_WALK_RANGE = (0.0, 1.0)
-#: ``initial_disturbance`` range [fraction of force_scale].
+#: ``initial_disturbance`` range [fraction of the input scale].
 INITIAL_DISTURBANCE_RANGE = (0.0, 10.0)
+#: ``initial_state`` range [multiples of the sensor noise].
+INITIAL_STATE_RANGE = (1e-3, 1e3)
 #: Smallest measurement standard deviations the filter assumes [coordinate units, per s]: with
 #: noise-free sensors the filter follows the measurement (its covariance stays positive).
 POSITION_FLOOR = 1e-6
@@ -60,21 +62,26 @@ class EstimatorSettings:
     ``disturbance``: whether the state carries one input offset per input (``kind``
     ``"kalman+disturbance"``). ``process_noise`` σ_a: white acceleration noise on each
     independent coordinate [its unit / s², m/s² for the Cartesian ones], held over each control
-    step (Q = σ_a² Γ Γᵀ with Γ = [h²/2, h] per coordinate); default 0.01, range [0, 1e3]; it
+    step (Q = σ_a² Γ Γᵀ with Γ = [h²/2, h] per coordinate); default 0.001, range [0, 1e3]; it
     stands for what the linearisation along the reference leaves out. ``disturbance_walk``: the
-    standard deviation of the offsets' random walk per control step, as a fraction of the env's
-    ``force_scale`` (5e-4: 0.005 N per step on the cart-pole); range [0, 1]. It is the one real
-    knob: larger follows a changing mismatch faster and lets more noise through.
-    ``initial_disturbance``: the offsets' prior standard deviation, a fraction of
-    ``force_scale`` (default 0.1, range [0, 10]). ``rates``: whether the measured rates q̇ are
+    standard deviation of the offsets' random walk per control step, as a fraction of the
+    system's input scale (its model's ``default_force_scale``); default 5e-4 (0.005 N per step
+    on the cart-pole), range [0, 1]. It is the one real knob: larger follows a changing mismatch
+    faster and lets more noise through. ``initial_disturbance``: the offsets' prior standard
+    deviation, a fraction of the input scale (default 0.1, range [0, 10]). ``initial_state``:
+    the prior standard deviation of the chart state at t = 0 about the reference's start, in
+    multiples of the sensor noise (default 0.1, range [1e-3, 1e3]): the tasks start at rest on
+    the reference, and a prior as wide as the noise lets the first, noisy measurement kick the
+    controller. ``rates``: whether the measured rates q̇ are
     used (default True); without them the filter estimates them from the positions alone.
     """
 
     disturbance: bool = False
-    process_noise: float = 0.01
+    process_noise: float = 0.001
     disturbance_walk: float = 5e-4
     initial_disturbance: float = 0.1
     rates: bool = True
+    initial_state: float = 0.1
 
     @property
     def kind(self) -> str:
@@ -89,10 +96,11 @@ class EstimatorSettings:
             "disturbance_walk": self.disturbance_walk,
             "initial_disturbance": self.initial_disturbance,
             "rates": self.rates,
+            "initial_state": self.initial_state,
         }
 
 
-_KEYS = ("kind", "process_noise", "disturbance_walk", "initial_disturbance", "rates")
+_KEYS = ("kind", "process_noise", "disturbance_walk", "initial_disturbance", "initial_state", "rates")
 
 
 def parse_estimator(value: Any, name: str = "estimator") -> EstimatorSettings | None:
@@ -133,6 +141,9 @@ def parse_estimator(value: Any, name: str = "estimator") -> EstimatorSettings | 
             *INITIAL_DISTURBANCE_RANGE,
         ),
         rates=bool(rates),
+        initial_state=in_range(
+            f"{name}.initial_state", value.get("initial_state", defaults.initial_state), *INITIAL_STATE_RANGE
+        ),
     )
 
 
@@ -202,12 +213,21 @@ class ReferenceModel:
     """The matrices of the estimator along one episode's nominal reference (N instants):
     ``lin`` (the :class:`~ctc_gym.linearization.ReferenceLinearization`: A, B, x_ref, u_ref,
     partitions), ``q_ref``, ``qdot_ref`` (N, n) and the measurement map ``Hq`` (N, 2n, 2k):
-    [δq; δq̇] ≈ Hq[j] δx at instant j."""
+    [δq; δq̇] ≈ Hq[j] δx at instant j; ``u_hold`` the held inputs of the reference."""
 
     lin: Any
     q_ref: np.ndarray
     qdot_ref: np.ndarray
     Hq: np.ndarray
+
+    @property
+    def u_hold(self) -> np.ndarray:
+        """(N, l): the input held over [t_j, t_j + h] that the linear model deviates from, the
+        mean of the reference's inputs at t_j and t_j + h (the held input that moves the model
+        along the reference to second order; the input at t_j alone leaves a one-step error
+        of B u̇ h / 2)."""
+        u = self.lin.u_ref
+        return np.vstack([0.5 * (u[:-1] + u[1:]), u[-1:]])
 
 
 def reference_model(model: Any, trajectory: Any, h: float, output: Any = None) -> ReferenceModel:
@@ -241,9 +261,9 @@ def reference_model(model: Any, trajectory: Any, h: float, output: Any = None) -
 class ReferenceKalman:
     """The Kalman estimator of one system's state along an episode's nominal reference.
 
-    ``ReferenceKalman(model, h, settings, force_scale, noise=(σ_q, σ_v), output=None)``:
+    ``ReferenceKalman(model, h, settings, input_scale, noise=(σ_q, σ_v), output=None)``:
     ``model`` the nominal model (the controller's), ``h`` the control period [s], ``settings``
-    an :class:`EstimatorSettings` (or what :func:`parse_estimator` accepts), ``force_scale``
+    an :class:`EstimatorSettings` (or what :func:`parse_estimator` accepts), ``input_scale``
     the inputs' scale [input units] (the disturbance settings are fractions of it), ``noise``
     the sensor noise standard deviations on q [coordinate units] and q̇ [per s] (floored at
     :data:`POSITION_FLOOR`, :data:`VELOCITY_FLOOR`), ``output`` the servo outputs h(q) (default
@@ -264,14 +284,14 @@ class ReferenceKalman:
         model: Any,
         h: float,
         settings: Any,
-        force_scale: float,
+        input_scale: float,
         noise: tuple[float, float] = (0.0, 0.0),
         output: Any = None,
     ) -> None:
         self.settings = parse_estimator(settings) or EstimatorSettings()
         self.model = model
         self.h = float(h)
-        self.force_scale = float(force_scale)
+        self.input_scale = float(input_scale)
         self.output = output
         self.noise = (float(noise[0]), float(noise[1]))
         self._cache: dict[str, ReferenceModel] = {}
@@ -313,7 +333,7 @@ class ReferenceKalman:
         Q = np.zeros((nz, nz))
         Q[:nx, :nx] = s.process_noise**2 * gamma @ gamma.T
         if nd:
-            Q[nx:, nx:] = (s.disturbance_walk * self.force_scale) ** 2 * np.eye(nd)
+            Q[nx:, nx:] = (s.disturbance_walk * self.input_scale) ** 2 * np.eye(nd)
         Q += 1e-18 * np.eye(nz)  # definite also with zero settings
         sq = max(self.noise[0], POSITION_FLOOR)
         sv = max(self.noise[1], VELOCITY_FLOOR)
@@ -323,9 +343,11 @@ class ReferenceKalman:
         R = np.diag(np.r_[np.full(n, sq**2), np.full(ny - n, sv**2)])
         kf = KalmanFilter(F, G, Q, H, R)
         P0 = np.zeros((nz, nz))
-        P0[:nx, :nx] = np.diag(np.r_[np.full(k, (10 * sq) ** 2), np.full(k, (10 * sv) ** 2)])
+        P0[:nx, :nx] = np.diag(
+            np.r_[np.full(k, (s.initial_state * sq) ** 2), np.full(k, (s.initial_state * sv) ** 2)]
+        )
         if nd:
-            P0[nx:, nx:] = (s.initial_disturbance * self.force_scale) ** 2 * np.eye(nd)
+            P0[nx:, nx:] = (s.initial_disturbance * self.input_scale) ** 2 * np.eye(nd)
         kf.reset(np.zeros(nz), P0)
         return kf
 
@@ -351,7 +373,7 @@ class ReferenceKalman:
             raise RuntimeError("call start(trajectory, q, qdot) before step")
         lin = self.ref.lin
         j = min(self.index, lin.size - 1)
-        self.filter.predict(j, np.asarray(applied, dtype=np.float64).reshape(-1) - lin.u_ref[j])
+        self.filter.predict(j, np.asarray(applied, dtype=np.float64).reshape(-1) - self.ref.u_hold[j])
         self.index += 1
         self._measure(q, qdot)
         return self.q_hat, self.qdot_hat
@@ -394,8 +416,9 @@ class ReferenceKalman:
 
 
 def estimator_for(env: Any, settings: Any) -> ReferenceKalman:
-    """The :class:`ReferenceKalman` of a ctc-gym environment (its nominal model, h,
-    ``force_scale``, sensor-noise levels and servo outputs)."""
+    """The :class:`ReferenceKalman` of a ctc-gym environment: its nominal model, h, sensor-noise
+    levels and servo outputs, with the model's ``default_force_scale`` as the input scale (the
+    env's ``force_scale`` is an action normalisation, not a property of the plant)."""
     from .linearization import output_function
 
     opts = getattr(env, "unwrapped", env).options
@@ -403,7 +426,7 @@ def estimator_for(env: Any, settings: Any) -> ReferenceKalman:
         opts.nominal,
         opts.h,
         settings,
-        opts.force_scale,
+        opts.nominal.default_force_scale,
         (opts.noise_position, opts.noise_velocity),
         output_function(opts.system, opts.nominal),
     )
@@ -419,17 +442,25 @@ class EstimatedState(gym.Wrapper):
     measured ones. ``info`` gains ``measured_q``, ``measured_qdot`` (n,), ``estimated_q``,
     ``estimated_qdot`` (n,) and ``estimated_disturbance`` (l,) [input units].
 
-    ``EstimatedState(env, estimator="kalman")``: ``estimator`` as :func:`parse_estimator`
-    accepts (not None). The sensor-noise levels are the env's (or, under ``randomize_plant``,
-    the episode's, from ``info["plant"]``).
+    ``EstimatedState(env, estimator="kalman", compensate=True)``: ``estimator`` as
+    :func:`parse_estimator` accepts (not None). The sensor-noise levels are the env's (or,
+    under ``randomize_plant``, the episode's, from ``info["plant"]``). With the disturbance
+    state and ``compensate``, the estimated offset is subtracted from the action before the env
+    clips and saturates it (u = u_policy − d̂, normalised by ``force_scale``): the policy's
+    inputs then act on the plant as on its nominal model, which is what removes the bias of a
+    mismatched plant (without it the offset is only estimated).
     """
 
-    def __init__(self, env: Any, estimator: Any = "kalman") -> None:
+    def __init__(self, env: Any, estimator: Any = "kalman", compensate: bool = True) -> None:
         settings = parse_estimator(estimator)
         if settings is None:
             raise ValueError(f"estimator must be one of {list(KINDS)} or a mapping; got None")
+        if not isinstance(compensate, (bool, np.bool_)):
+            raise ValueError(f"compensate must be true or false; got {short_repr(compensate)}")
         super().__init__(env)
+        self.compensate = bool(compensate) and settings.disturbance
         base = env.unwrapped
+        self._force_scale = base.options.force_scale
         self.slices = base.obs_slices
         self.estimator = estimator_for(base, settings)
 
@@ -455,6 +486,9 @@ class EstimatedState(gym.Wrapper):
         return self._swap(obs, info), info
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self.compensate:
+            act = np.asarray(action, dtype=np.float64).reshape(-1)
+            action = act - self.estimator.disturbance / self._force_scale
         obs, reward, terminated, truncated, info = self.env.step(action)
         sl = self.slices
         self.estimator.step(info["force_applied"], obs[sl["q"]], obs[sl["qdot"]])
