@@ -78,7 +78,7 @@ def episodes(system: str, kwargs: dict[str, Any], estimator: str, seeds: int) ->
 
         env.estimator.step = timed
     opts = env.unwrapped.options
-    zero = np.zeros(sys_.model.l)
+    zero = np.zeros(opts.nominal.l)
     scores, peaks = [], []
     for s in range(seeds):
         rec = EpisodeRecorder(opts.h, opts.plant_model, opts.system)

@@ -267,7 +267,8 @@ class ReferenceKalman:
     the inputs' scale [input units] (the disturbance settings are fractions of it), ``noise``
     the sensor noise standard deviations on q [coordinate units] and q̇ [per s] (floored at
     :data:`POSITION_FLOOR`, :data:`VELOCITY_FLOOR`), ``output`` the servo outputs h(q) (default
-    ``model.output``).
+    ``model.output``), ``cache`` a dict of linearisations to share with other estimators of the
+    same model, h and outputs (default: its own).
 
     Per episode: :meth:`start` with the episode's trajectory and the first measurement (q, q̇)
     (n,) at t = 0; then, after each control step, :meth:`step` with the input the plant received
@@ -287,6 +288,7 @@ class ReferenceKalman:
         input_scale: float,
         noise: tuple[float, float] = (0.0, 0.0),
         output: Any = None,
+        cache: dict[str, ReferenceModel] | None = None,
     ) -> None:
         self.settings = parse_estimator(settings) or EstimatorSettings()
         self.model = model
@@ -294,7 +296,7 @@ class ReferenceKalman:
         self.input_scale = float(input_scale)
         self.output = output
         self.noise = (float(noise[0]), float(noise[1]))
-        self._cache: dict[str, ReferenceModel] = {}
+        self._cache: dict[str, ReferenceModel] = {} if cache is None else cache
         self.ref: ReferenceModel | None = None
         self.filter: KalmanFilter | None = None
         self.index = 0
@@ -493,3 +495,60 @@ class EstimatedState(gym.Wrapper):
         sl = self.slices
         self.estimator.step(info["force_applied"], obs[sl["q"]], obs[sl["qdot"]])
         return self._swap(obs, info), reward, terminated, truncated, info
+
+
+class BatchEstimators:
+    """The ``estimator`` of B environments (the single env: B = 1; the native vector env: B =
+    num_envs), one :class:`ReferenceKalman` per env, sharing the linearisations of the
+    trajectories they run. After a reset or a step of the simulation ``sim`` (a
+    :class:`~ctc_gym.envs.batch.SimBatch`), :meth:`start` / :meth:`step` the estimators of the
+    envs that reset / stepped; :meth:`full` appends the estimate blocks ([q̂, q̂̇] and, with the
+    disturbance state, d̂) to the observations (B, W). Each estimator reads its env's measured
+    q, q̇ (the kernels' ``mq``, ``mv``), the inputs applied over the step (``applied``), the
+    episode's trajectory and sensor-noise levels; so an env's estimate does not depend on the
+    other envs of the batch (a vector env equals its single envs bit for bit)."""
+
+    def __init__(self, opts: Any, num: int) -> None:
+        from .linearization import output_function
+
+        self.opts = opts
+        cache: dict[str, ReferenceModel] = {}
+        out = output_function(opts.system, opts.nominal)
+        noise = (opts.noise_position, opts.noise_velocity)
+        scale = opts.nominal.default_force_scale
+        self.estimators = [
+            ReferenceKalman(opts.nominal, opts.h, opts.estimator, scale, noise, out, cache=cache)
+            for _ in range(num)
+        ]
+        n, l = opts.nominal.n, opts.nominal.l  # noqa: E741
+        self.n, self.l = n, l
+        self.blocks = np.zeros((num, 2 * n + (l if opts.estimator.disturbance else 0)))
+
+    def _write(self, b: int) -> None:
+        from .envs.layout import OBS_BOUND
+
+        est, n, row = self.estimators[b], self.n, self.blocks[b]
+        row[:n] = est.q_hat
+        row[n : 2 * n] = est.qdot_hat
+        if row.size > 2 * n:
+            row[2 * n :] = est.disturbance
+        np.clip(row, -OBS_BOUND, OBS_BOUND, out=row)
+
+    def start(self, sim: Any, rows: Any) -> None:
+        """Start the estimators of the envs ``rows`` (indices or a mask) on their new episodes."""
+        for b in np.arange(sim.B)[rows]:
+            b = int(b)
+            noise = tuple(float(x) for x in sim.noise_level[b]) if sim.noise_on else (0.0, 0.0)
+            self.estimators[b].start(sim.entries[b]["trajectory"], sim.mq[b], sim.mv[b], noise)
+            self._write(b)
+
+    def step(self, sim: Any, rows: Any) -> None:
+        """Advance the estimators of the envs ``rows`` that stepped (indices or a mask)."""
+        for b in np.arange(sim.B)[rows]:
+            b = int(b)
+            self.estimators[b].step(sim.applied[b], sim.mq[b], sim.mv[b])
+            self._write(b)
+
+    def full(self, obs: np.ndarray) -> np.ndarray:
+        """The observations (B, W) with the estimate blocks appended, (B, W + E)."""
+        return np.concatenate([obs, self.blocks], axis=1)

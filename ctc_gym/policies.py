@@ -30,6 +30,11 @@ class ComputedTorquePolicy:
     made consistent with the nominal model's constraints (see
     :meth:`ComputedTorqueController.reset`), exactly as the residual env's internal controller
     does, so the actions equal that controller's inputs to rounding.
+
+    On an env made with ``estimator=`` the controller acts on the estimate (the observation's
+    ``estimate_q``, ``estimate_qdot`` blocks) instead of the measurement, and with the
+    disturbance state it subtracts the estimated input offsets (``estimate_disturbance``) from
+    its inputs (see :mod:`ctc_gym.estimation`).
     """
 
     def __init__(self, env: Any) -> None:
@@ -39,6 +44,11 @@ class ComputedTorquePolicy:
             raise ValueError(f"ComputedTorquePolicy needs a ctc-gym environment (got {type(base).__name__})")
         self.options = opts
         self.slices = base.obs_slices
+        # With the env's estimator the controller acts on the estimate (and cancels the offset).
+        est = "estimate_q" in self.slices
+        self._q_at = self.slices["estimate_q" if est else "q"]
+        self._v_at = self.slices["estimate_qdot" if est else "qdot"]
+        self._d_at = self.slices.get("estimate_disturbance")
         model = opts.nominal
         self.model = model
         #: The controller's kernels, memory and workspace sizes: the residual env's own (one place).
@@ -84,8 +94,8 @@ class ComputedTorquePolicy:
         for b in range(B):
             if opts.residual:
                 continue  # the controller runs inside the residual env: zero residual
-            q = np.ascontiguousarray(obs[b, sl["q"]])
-            v = np.ascontiguousarray(obs[b, sl["qdot"]])
+            q = np.ascontiguousarray(obs[b, self._q_at])
+            v = np.ascontiguousarray(obs[b, self._v_at])
             yc = np.ascontiguousarray(obs[b, sl["desired"]].reshape(3, self.l))
             mem = self.binding.unpack(state[b])
             if starts[b]:  # memory from the measurement, made consistent with the nominal model
@@ -122,7 +132,10 @@ class ComputedTorquePolicy:
                 self._stats,
                 self._work,
             )
-            actions[b] = self.binding.inputs(mem.w) / opts.force_scale
+            u = self.binding.inputs(mem.w)
+            if self._d_at is not None:  # cancel the estimated input offset
+                u = u - obs[b, self._d_at]
+            actions[b] = u / opts.force_scale
         if single:
             return actions[0], state
         return actions, state

@@ -208,3 +208,71 @@ def test_reference_kalman_needs_start():
     assert isinstance(est, ReferenceKalman)
     with pytest.raises(RuntimeError, match="call start"):
         est.step(np.zeros(1), np.zeros(3), np.zeros(3))
+
+
+# ---------------------------------------------------------------------------------- the env option
+ENV_KW = {"sensor_noise": NOISE, "trajectory": SHORT}
+
+
+def _run(env, actions, seed=7):
+    obs = [env.reset(seed=seed)[0]]
+    for a in actions:
+        obs.append(env.step(a)[0])
+    return np.array(obs)
+
+
+def test_env_estimator_off_is_unchanged_and_on_only_appends():
+    actions = np.random.default_rng(0).uniform(-0.05, 0.05, size=(120, 1))
+    base = _run(gym.make(CARTPOLE, **ENV_KW), actions)
+    off = _run(gym.make(CARTPOLE, estimator=None, **ENV_KW), actions)
+    assert np.array_equal(base, off)
+    env = gym.make(CARTPOLE, estimator="kalman+disturbance", **ENV_KW)
+    on = _run(env, actions)
+    W = base.shape[1]
+    sl = env.unwrapped.obs_slices
+    assert on.shape == (121, W + 3 + 3 + 1) and env.observation_space.shape == (W + 7,)
+    assert np.array_equal(on[:, :W], base)  # the raw measurement is kept, bit for bit
+    assert (sl["estimate_q"], sl["estimate_qdot"], sl["estimate_disturbance"]) == (
+        slice(W, W + 3),
+        slice(W + 3, W + 6),
+        slice(W + 6, W + 7),
+    )
+    # The estimate is closer to the truth than the measurement.
+    sim = env.unwrapped._sim
+    est_err = np.abs(on[-1, sl["estimate_q"]] - sim.q[0]).max()
+    assert est_err < 0.5e-3, est_err
+
+
+def test_vector_env_equals_single_envs_with_the_estimator():
+    kw = dict(ENV_KW, estimator={"kind": "kalman+disturbance", "rates": False})
+    venv = gym.make_vec(CARTPOLE, num_envs=3, vectorization_mode="vector_entry_point", **kw)
+    singles = [gym.make(CARTPOLE, **kw) for _ in range(3)]
+    vobs, _ = venv.reset(seed=11)
+    sobs = [e.reset(seed=11 + i)[0] for i, e in enumerate(singles)]
+    assert all(np.array_equal(vobs[i], sobs[i]) for i in range(3))
+    rng = np.random.default_rng(1)
+    for _ in range(150):
+        a = rng.uniform(-0.05, 0.05, size=(3, 1))
+        vobs, _, vterm, vtrunc, _ = venv.step(a)
+        for i, e in enumerate(singles):
+            o, *_ = e.step(a[i])
+            assert np.array_equal(o, vobs[i])
+
+
+def test_controller_acts_on_the_env_estimate():
+    """ComputedTorquePolicy reads the estimate blocks of an env made with ``estimator=``: the
+    same numbers as the wrapper around the env without it (to rounding: the wrapper cancels the
+    offset in the normalised action, the policy in newtons)."""
+    kw = dict(ENV_KW, force_scale=1000.0)
+    env = gym.make(CARTPOLE, estimator="kalman+disturbance", **kw)
+    wrapped = EstimatedState(gym.make(CARTPOLE, **kw), "kalman+disturbance")
+    p1, p2 = ComputedTorquePolicy(env), ComputedTorquePolicy(wrapped)
+    np.testing.assert_allclose(_episode(env, p1)[:2], _episode(wrapped, p2)[:2], rtol=1e-6)
+
+
+def test_residual_env_refuses_the_estimator_in_one_line():
+    with pytest.raises(ValueError) as err:
+        gym.make("ctc_gym:CartPoleNatCoordResidual-v1", estimator="kalman")
+    assert "\n" not in str(err.value) and "estimator is not available in the residual env" in str(err.value)
+    with pytest.raises(ValueError, match=r"estimator.kind must be one of"):
+        gym.make(CARTPOLE, estimator={"kind": "ukf"})

@@ -16,6 +16,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from ..estimation import BatchEstimators
 from ..models.base import System
 from .batch import SimBatch
 from .core import info_keys, termination_info
@@ -57,6 +58,7 @@ class NatCoordEnv(gym.Env):
         self.metadata = dict(self.metadata, render_fps=int(round(1.0 / opts.h)))
         self._sim = SimBatch(opts, 1)
         self._filters = ObservationFilters(opts, 1) if opts.observation_filters else None
+        self._estimators = BatchEstimators(opts, 1) if opts.estimator is not None else None
         l = opts.nominal.l  # noqa: E741
         self.action_space = spaces.Box(-1.0, 1.0, shape=(l,), dtype=opts.action_dtype)
         self.observation_space = observation_space(opts)
@@ -104,13 +106,17 @@ class NatCoordEnv(gym.Env):
 
     def _observation(self, start: bool = False) -> np.ndarray:
         obs = self._sim.obs
+        est = self._estimators
+        if est is not None:
+            (est.start if start else est.step)(self._sim, slice(0, 1))
         if self._filters is None:
-            return obs[0].copy()
+            return obs[0].copy() if est is None else est.full(obs)[0]
         if start:
             self._filters.start(obs, slice(0, 1))
         else:
             self._filters.update(obs, slice(0, 1))
-        return self._filters.full(obs)[0]
+        full = self._filters.full(obs)
+        return full[0] if est is None else est.full(full)[0]
 
     def step(self, action):
         sim = self._sim

@@ -107,6 +107,25 @@ def observation_fields(opts: EnvOptions) -> list[Field]:
                 tuple(x for f in measured for x in f.high),
             )
         )
+    if opts.estimator is not None:
+        fields += [
+            _field("estimate_q", [f"{c}̂" for c in names], list(units), "estimated coordinates q̂ (estimator)"),
+            _field(
+                "estimate_qdot",
+                [f"d{c}̂/dt" for c in names],
+                [f"{u}/s" for u in units],
+                "estimated rates q̂̇ (estimator)",
+            ),
+        ]
+        if opts.estimator.disturbance:
+            fields.append(
+                _field(
+                    "estimate_disturbance",
+                    [f"d̂({u})" for u in m.input_names],
+                    list(m.input_units),
+                    "estimated input offsets (estimator's disturbance state)",
+                )
+            )
     return fields
 
 
@@ -128,9 +147,16 @@ def observation_size(opts: EnvOptions) -> int:
     return sum(f.size for f in observation_fields(opts))
 
 
+def estimate_size(opts: EnvOptions) -> int:
+    """Length of the estimator's blocks at the end of the observation (0 without one)."""
+    est = opts.estimator
+    return 0 if est is None else 2 * opts.nominal.n + (opts.nominal.l if est.disturbance else 0)
+
+
 def measured_size(opts: EnvOptions) -> int:
-    """Length of the part of the observation the kernels write (all but the filtered copies)."""
-    return observation_size(opts) // (1 + len(opts.observation_filters))
+    """Length of the part of the observation the kernels write (all but the filtered copies and
+    the estimate)."""
+    return (observation_size(opts) - estimate_size(opts)) // (1 + len(opts.observation_filters))
 
 
 class ObservationFilters:

@@ -41,6 +41,7 @@ _KNOWN_KWARGS = (
     "action_dtype",
     "randomize_plant",
     "observation_filters",
+    "estimator",
 )
 _CONTROLLER_KEYS = {"Kp", "Kd", "h", "tol_residual", "tol_step", "max_iterations"}
 _PLANT_KEYS = {"alpha", "beta", "substeps"}
@@ -146,6 +147,7 @@ class EnvOptions:
     action_dtype: type = np.float64
     randomize_plant: PlantRandomization | None = None
     observation_filters: tuple[float, ...] = ()
+    estimator: Any = None  #: an EstimatorSettings, or None (no estimator)
     kwargs: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -183,6 +185,21 @@ def _observation_filters(value: Any, h: float) -> tuple[float, ...]:
     if len(set(taus)) != len(taus):
         raise ValueError(f"observation_filters must be distinct; got {list(taus)}")
     return taus
+
+
+def _estimator(value: Any, residual: bool) -> Any:
+    """``estimator``: None, ``"kalman"``, ``"kalman+disturbance"`` or a mapping of settings
+    (:func:`ctc_gym.estimation.parse_estimator`); the plain envs only, for now."""
+    from ..estimation import parse_estimator
+
+    settings = parse_estimator(value)
+    if settings is not None and residual:
+        raise ValueError(
+            "estimator is not available in the residual env yet (its controller runs inside the "
+            "compiled step, on the measurement); use the plain env, or wrap it in "
+            "ctc_gym.estimation.EstimatedState"
+        )
+    return settings
 
 
 #: The action dtype each registered version fixes.
@@ -373,6 +390,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         action_dtype=_action_dtype(kwargs.get("action_dtype", "float64")),
         randomize_plant=parse_plant_randomization(kwargs.get("randomize_plant"), cls, plant_model.as_dict()),
         observation_filters=_observation_filters(kwargs.get("observation_filters"), h),
+        estimator=_estimator(kwargs.get("estimator"), residual),
         kwargs=dict(kwargs),
     )
     plants = [plant_model]

@@ -13,6 +13,7 @@ from gymnasium.vector.utils import batch_space
 from numba import njit
 
 from .._validation import bounded_int
+from ..estimation import BatchEstimators
 from ..models.base import System
 from .batch import SimBatch
 from .core import info_keys, termination_info
@@ -124,6 +125,7 @@ class NatCoordVectorEnv(VectorEnv):
         self._time_limit = np.iinfo(np.int64).max if max_episode_steps is None else steps
         self._sim = SimBatch(opts, self.num_envs)
         self._filters = ObservationFilters(opts, self.num_envs) if opts.observation_filters else None
+        self._estimators = BatchEstimators(opts, self.num_envs) if opts.estimator is not None else None
         l = opts.nominal.l  # noqa: E741
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(l,), dtype=opts.action_dtype)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -176,11 +178,14 @@ class NatCoordVectorEnv(VectorEnv):
         self._clipped = np.zeros(self.num_envs, dtype=bool)
         if self._filters is not None:
             self._filters.start(self._sim.obs, slice(None))
+        if self._estimators is not None:
+            self._estimators.start(self._sim, slice(None))
         return self._observations(), self._infos(None)
 
     def _observations(self) -> np.ndarray:
         obs = self._sim.obs
-        return obs.copy() if self._filters is None else self._filters.full(obs)
+        full = obs.copy() if self._filters is None else self._filters.full(obs)
+        return full if self._estimators is None else self._estimators.full(full)
 
     def step(self, actions):
         sim = self._sim
@@ -220,6 +225,9 @@ class NatCoordVectorEnv(VectorEnv):
         if self._filters is not None:  # the sub-envs stepped update, those reset now start
             self._filters.update(sim.obs, active)
             self._filters.start(sim.obs, self._autoreset_now)
+        if self._estimators is not None:
+            self._estimators.step(sim, active)
+            self._estimators.start(sim, self._autoreset_now)
         return self._observations(), rewards, terminated, truncated, infos
 
     def reset_done(self, mask: np.ndarray) -> np.ndarray:
@@ -232,6 +240,8 @@ class NatCoordVectorEnv(VectorEnv):
             self._autoreset[i] = False
         if self._filters is not None:
             self._filters.start(self._sim.obs, rows)
+        if self._estimators is not None:
+            self._estimators.start(self._sim, rows)
         return self._observations()
 
     def _info_block(self) -> np.ndarray:
