@@ -94,6 +94,33 @@ class ReferenceControllerPolicy:
         return np.zeros(obs.shape[:-1] + (1,)), state
 
 
+class EstimatedControllerPolicy:
+    """The paper's controller on a Kalman estimate of the state (``ctc+kf``: ``kalman``;
+    ``ctc+kfd``: ``kalman+disturbance``, the estimated input offset cancelled): the plain env
+    made with ``estimator=`` (:mod:`ctc_gym.estimation`) and
+    :class:`~ctc_gym.policies.ComputedTorquePolicy`, which acts on the estimate blocks. On the
+    plain env the controller's inputs are clipped to ±``force_scale`` by its action range."""
+
+    env_id = PLAIN_ID
+    systems = None
+
+    def __init__(self, estimator: str) -> None:
+        self.env_kwargs = {"estimator": estimator}
+        self._by_env: dict[int, Any] = {}
+
+    def bind(self, env: gym.Env):
+        from ctc_gym.policies import ComputedTorquePolicy
+
+        key = id(env)
+        if key not in self._by_env:
+            self._by_env[key] = ComputedTorquePolicy(env)
+        return self._by_env[key]
+
+
+#: The estimated-controller specs of :func:`make_policy` and their estimators.
+ESTIMATED = {"ctc+kf": "kalman", "ctc+kfd": "kalman+disturbance"}
+
+
 class AgentPolicy:
     """A trained residual agent: an SB3 model file plus its observation-normalisation stats.
 
@@ -225,9 +252,12 @@ def _read_algo(path: Path) -> str:
 
 
 def make_policy(spec: str, env: gym.Env | None = None):
-    """``zero``, ``ctc``, ``lqr``, ``mpc`` or a path to a model file/folder."""
+    """``zero``, ``ctc``, ``ctc+kf``, ``ctc+kfd``, ``lqr``, ``mpc`` or a path to a model
+    file/folder."""
     if spec == "zero":
         return ZeroPolicy()
+    if spec in ESTIMATED:
+        return EstimatedControllerPolicy(ESTIMATED[spec])
     if spec == "ctc":
         return ReferenceControllerPolicy()
     if spec == "lqr":  # the cart-pole's own LQR there, the generic one on every other system

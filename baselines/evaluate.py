@@ -4,7 +4,9 @@
                                  [--seed S] [--out DIR]
 
 With no arguments: every scenario in ctc_gym/configs/scenarios/, the baselines ``zero`` (no force) and
-``ctc`` (the paper's controller), ``lqr`` (LQR tracking of the analytical trajectory, see
+``ctc`` (the paper's controller; ``ctc+kf`` and ``ctc+kfd``, not in the default list: the same
+controller on the plain env's ``kalman`` / ``kalman+disturbance`` estimate, see
+ctc_gym/estimation.py), ``lqr`` (LQR tracking of the analytical trajectory, see
 baselines/lqr.py), ``mpc`` (linear time-varying MPC on every system, with the path previewed
 and the input limits as hard constraints, see baselines/mpc.py; its solve time per step is
 reported) and every shipped agent
@@ -113,7 +115,11 @@ def evaluate(
 
 
 def _label(spec: str) -> str:
-    return spec if spec in ("zero", "ctc", "lqr", "mpc") else Path(spec).name.replace(".zip", "")
+    return (
+        spec
+        if spec in ("zero", "ctc", "ctc+kf", "ctc+kfd", "lqr", "mpc")
+        else Path(spec).name.replace(".zip", "")
+    )
 
 
 def _score_labels(rows: list[dict[str, Any]]) -> dict[str, str]:
