@@ -65,7 +65,7 @@ class EstimatorSettings:
     step (Q = σ_a² Γ Γᵀ with Γ = [h²/2, h] per coordinate); default 0.001, range [0, 1e3]; it
     stands for what the linearisation along the reference leaves out. ``disturbance_walk``: the
     standard deviation of the offsets' random walk per control step, as a fraction of the
-    system's input scale (its model's ``default_force_scale``); default 5e-4 (0.005 N per step
+    system's input scale (its model's ``default_force_scale``); default 3.5e-4 (0.0035 N per step
     on the cart-pole), range [0, 1]. It is the one real knob: larger follows a changing mismatch
     faster and lets more noise through. ``initial_disturbance``: the offsets' prior standard
     deviation, a fraction of the input scale (default 0.1, range [0, 10]). ``initial_state``:
@@ -78,7 +78,7 @@ class EstimatorSettings:
 
     disturbance: bool = False
     process_noise: float = 0.001
-    disturbance_walk: float = 5e-4
+    disturbance_walk: float = 3.5e-4
     initial_disturbance: float = 0.1
     rates: bool = True
     initial_state: float = 0.1
