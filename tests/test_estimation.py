@@ -276,3 +276,31 @@ def test_residual_env_refuses_the_estimator_in_one_line():
     assert "\n" not in str(err.value) and "estimator is not available in the residual env" in str(err.value)
     with pytest.raises(ValueError, match=r"estimator.kind must be one of"):
         gym.make(CARTPOLE, estimator={"kind": "ukf"})
+
+
+def test_nees_on_the_noisy_plant_is_not_overconfident():
+    """On the nonlinear plant under the controller (noisy, short task) the estimate error is
+    within what the covariance says: mean NEES of the chart state (4 entries) over the run is
+    between a quarter and all of its dimension (measured 1.4-2.5 over three seeds: the process
+    noise, which stands for the linearisation's error, makes the filter a little cautious). An
+    overconfident filter (the same with a covariance 100× too small) is far above it."""
+    kw = dict(ENV_KW, force_scale=1000.0, estimator="kalman")
+    env = gym.make(CARTPOLE, **kw)
+    pol = ComputedTorquePolicy(env)
+    obs, _ = env.reset(seed=0)
+    est, sim = env.unwrapped._estimators.estimators[0], env.unwrapped._sim
+    state, start, nees, tight = None, True, [], []
+    while True:
+        action, state = pol.predict(obs, state, np.array([start]))
+        start = False
+        obs, _, terminated, truncated, _ = env.step(action)
+        lin = est.ref.lin
+        nx = lin.x_ref.shape[1]
+        e = est.filter.z[:nx] - lin.deviation(min(est.index, lin.size - 1), sim.q[0], sim.v[0])
+        P = est.filter.P[:nx, :nx]
+        nees.append(e @ np.linalg.solve(P, e))
+        tight.append(e @ np.linalg.solve(P / 100.0, e))
+        if terminated or truncated:
+            break
+    assert 0.25 * nx < np.mean(nees) < nx, np.mean(nees)
+    assert np.mean(tight) > 10 * nx
