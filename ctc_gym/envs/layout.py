@@ -121,7 +121,7 @@ def observation_fields(opts: EnvOptions) -> list[Field]:
             fields.append(
                 _field(
                     "estimate_disturbance",
-                    [f"d̂({u})" for u in m.input_names],
+                    [f"d̂ {u}" for u in m.input_names],
                     list(m.input_units),
                     "estimated input offsets (estimator's disturbance state)",
                 )
