@@ -500,15 +500,26 @@ class EstimatedState(gym.Wrapper):
 class BatchEstimators:
     """The ``estimator`` of B environments (the single env: B = 1; the native vector env: B =
     num_envs), one :class:`ReferenceKalman` per env, sharing the linearisations of the
-    trajectories they run. After a reset or a step of the simulation ``sim`` (a
-    :class:`~ctc_gym.envs.batch.SimBatch`), :meth:`start` / :meth:`step` the estimators of the
-    envs that reset / stepped; :meth:`full` appends the estimate blocks ([q̂, q̂̇] and, with the
-    disturbance state, d̂) to the observations (B, W). Each estimator reads its env's measured
-    q, q̇ (the kernels' ``mq``, ``mv``), the inputs applied over the step (``applied``), the
-    episode's trajectory and sensor-noise levels; so an env's estimate does not depend on the
-    other envs of the batch (a vector env equals its single envs bit for bit)."""
+    trajectories they run.
+
+    Around the compiled step of the simulation ``sim`` (a :class:`~ctc_gym.envs.batch.SimBatch`):
+    :meth:`before_step` (the residual env: keep the controller's memory), the step, then
+    :meth:`step` for the envs that stepped, and :meth:`start` for those that reset; :meth:`full`
+    appends the estimate blocks ([q̂, q̂̇] and, with the disturbance state, d̂) to the
+    observations (B, W). Each estimator reads its env's measured q, q̇ (the kernels' ``mq``,
+    ``mv``), the inputs applied over the step (``applied``), the episode's trajectory and
+    sensor-noise levels.
+
+    In the residual env the compiled step runs the controller on the measurement; here its
+    memory is put back as it was before the step and the controller runs again, on the estimate
+    (the same :class:`~ctc_gym.control.ControllerBinding` and settings), its inputs minus the
+    estimated offsets becoming the inputs the next step applies (``uctc``) and the
+    observation's ``force_reference``, ``q_des``, ``qdot_des`` and the Newton statistics being
+    the new call's. An env's estimate never depends on the other envs of the batch, so a vector
+    env equals its single envs bit for bit."""
 
     def __init__(self, opts: Any, num: int) -> None:
+        from .envs.layout import observation_slices
         from .linearization import output_function
 
         self.opts = opts
@@ -523,6 +534,10 @@ class BatchEstimators:
         n, l = opts.nominal.n, opts.nominal.l  # noqa: E741
         self.n, self.l = n, l
         self.blocks = np.zeros((num, 2 * n + (l if opts.estimator.disturbance else 0)))
+        self.residual = bool(opts.residual)
+        self.slices = observation_slices(opts)
+        self._saved: tuple[np.ndarray, ...] | None = None
+        self._work: Any = None
 
     def _write(self, b: int) -> None:
         from .envs.layout import OBS_BOUND
@@ -534,6 +549,70 @@ class BatchEstimators:
             row[2 * n :] = est.disturbance
         np.clip(row, -OBS_BOUND, OBS_BOUND, out=row)
 
+    def before_step(self, sim: Any) -> None:
+        """Keep the controller's memory of every env (residual env) before a compiled step."""
+        if self.residual:
+            self._saved = tuple(a.copy() for a in (sim.w, sim.w_prev, sim.qu_prev, sim.yu_prev))
+
+    def _control(self, sim: Any, b: int, start: bool) -> None:
+        """Run env b's controller on its estimate (residual env), from the kept memory (a step)
+        or from the estimate (``start``)."""
+        from .control import Memory
+        from .envs.layout import OBS_BOUND
+
+        opts, est = self.opts, self.estimators[b]
+        ctrl = sim.ctrl
+        if self._work is None:
+            self._work = ctrl.workspace()
+        mem = Memory(sim.w[b], sim.w_prev[b], sim.qu_prev[b], sim.yu_prev[b])
+        yc = np.ascontiguousarray(sim.obs[b, self.slices["desired"]].reshape(3, self.l))
+        q, v = np.ascontiguousarray(est.q_hat), np.ascontiguousarray(est.qdot_hat)
+        if start:
+            if (
+                ctrl.reset(
+                    mem,
+                    q,
+                    v,
+                    yc,
+                    sim.pn,
+                    sim.minvn,
+                    opts.h,
+                    opts.tol_residual,
+                    opts.max_iterations,
+                    self._work,
+                )
+                < 0
+            ):
+                return  # the measurement's start stays
+            sim.stats[b] = 0.0
+        else:
+            for keep, now in zip(self._saved, mem):
+                now[:] = keep[b]
+        ctrl.step(
+            mem,
+            yc,
+            q,
+            v,
+            sim.pn,
+            sim.minvn,
+            opts.Kp,
+            opts.Kd,
+            opts.h,
+            opts.tol_residual,
+            opts.tol_step,
+            opts.max_iterations,
+            False,
+            sim.qdes[b],
+            sim.ydes[b],
+            sim.stats[b],
+            self._work,
+        )
+        sim.uctc[b] = ctrl.inputs(sim.w[b]) - est.disturbance
+        sl, ob = self.slices, sim.obs[b]
+        ob[sl["force_reference"]] = np.clip(sim.uctc[b], -OBS_BOUND, OBS_BOUND)
+        ob[sl["q_des"]] = np.clip(sim.qdes[b], -OBS_BOUND, OBS_BOUND)
+        ob[sl["qdot_des"]] = np.clip(sim.ydes[b], -OBS_BOUND, OBS_BOUND)
+
     def start(self, sim: Any, rows: Any) -> None:
         """Start the estimators of the envs ``rows`` (indices or a mask) on their new episodes."""
         for b in np.arange(sim.B)[rows]:
@@ -541,13 +620,19 @@ class BatchEstimators:
             noise = tuple(float(x) for x in sim.noise_level[b]) if sim.noise_on else (0.0, 0.0)
             self.estimators[b].start(sim.entries[b]["trajectory"], sim.mq[b], sim.mv[b], noise)
             self._write(b)
+            if self.residual:
+                self._control(sim, b, True)
 
     def step(self, sim: Any, rows: Any) -> None:
         """Advance the estimators of the envs ``rows`` that stepped (indices or a mask)."""
         for b in np.arange(sim.B)[rows]:
             b = int(b)
+            if not (np.isfinite(sim.q[b]).all() and np.isfinite(sim.v[b]).all()):
+                continue  # the episode ended on a non-finite state
             self.estimators[b].step(sim.applied[b], sim.mq[b], sim.mv[b])
             self._write(b)
+            if self.residual:
+                self._control(sim, b, False)
 
     def full(self, obs: np.ndarray) -> np.ndarray:
         """The observations (B, W) with the estimate blocks appended, (B, W + E)."""

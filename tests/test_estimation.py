@@ -270,12 +270,57 @@ def test_controller_acts_on_the_env_estimate():
     np.testing.assert_allclose(_episode(env, p1)[:2], _episode(wrapped, p2)[:2], rtol=1e-6)
 
 
-def test_residual_env_refuses_the_estimator_in_one_line():
-    with pytest.raises(ValueError) as err:
-        gym.make("ctc_gym:CartPoleNatCoordResidual-v1", estimator="kalman")
-    assert "\n" not in str(err.value) and "estimator is not available in the residual env" in str(err.value)
-    with pytest.raises(ValueError, match=r"estimator.kind must be one of"):
-        gym.make(CARTPOLE, estimator={"kind": "ukf"})
+RESIDUAL = "ctc_gym:CartPoleNatCoordResidual-v1"
+
+
+def test_residual_env_controller_acts_on_the_estimate():
+    """The residual env's internal controller on the estimate: with a zero residual it is the
+    plain env with the same estimator under ComputedTorquePolicy (to rounding: the plain env
+    divides and multiplies by force_scale); the observation's force_reference is its input."""
+    kw = dict(ENV_KW, estimator="kalman+disturbance")
+    renv = gym.make(RESIDUAL, **kw)
+    penv = gym.make(CARTPOLE, force_scale=1000.0, **kw)
+    pol = ComputedTorquePolicy(penv)
+    ro, _ = renv.reset(seed=5)
+    po, _ = penv.reset(seed=5)
+    sl = renv.unwrapped.obs_slices
+    state, start = None, True
+    for _ in range(200):
+        action, state = pol.predict(po, state, np.array([start]))
+        start = False
+        np.testing.assert_allclose(ro[sl["force_reference"]], action * 1000.0, rtol=1e-6, atol=1e-9)
+        ro, *_, rinfo = renv.step(np.zeros(1))
+        po, *_, pinfo = penv.step(action)
+        np.testing.assert_allclose(rinfo["force_applied"], pinfo["force_applied"], rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(
+            ro[sl["estimate_q"]], po[penv.unwrapped.obs_slices["estimate_q"]], atol=1e-12
+        )
+    # The raw measurement is kept: the same as the env without the estimator's q block.
+    assert sl["q"] == slice(0, 3) and sl["estimate_q"].start == renv.unwrapped.obs_slices["qdot_des"].stop
+
+
+def test_residual_vector_env_equals_single_envs_with_the_estimator():
+    kw = dict(ENV_KW, estimator="kalman+disturbance")
+    venv = gym.make_vec(RESIDUAL, num_envs=2, vectorization_mode="vector_entry_point", **kw)
+    singles = [gym.make(RESIDUAL, **kw) for _ in range(2)]
+    vobs, vinfo = venv.reset(seed=21)
+    sres = [e.reset(seed=21 + i) for i, e in enumerate(singles)]
+    assert all(np.array_equal(vobs[i], sres[i][0]) for i in range(2))
+    rng = np.random.default_rng(2)
+    for _ in range(120):
+        a = rng.uniform(-0.1, 0.1, size=(2, 1))
+        vobs, vrew, *_, vinfo = venv.step(a)
+        for i, e in enumerate(singles):
+            o, r, *_, info = e.step(a[i])
+            assert np.array_equal(o, vobs[i]) and r == vrew[i]
+            assert info["newton_iterations"] == vinfo["newton_iterations"][i]
+
+
+def test_bad_env_estimator_is_a_one_line_error():
+    for env_id in (CARTPOLE, RESIDUAL):
+        with pytest.raises(ValueError) as err:
+            gym.make(env_id, estimator={"kind": "ukf"})
+        assert "\n" not in str(err.value) and "estimator.kind must be one of" in str(err.value)
 
 
 def test_nees_on_the_noisy_plant_is_not_overconfident():

@@ -100,6 +100,8 @@ class NatCoordEnv(gym.Env):
         super().reset(seed=seed)
         traj = reset_trajectory(options, self.options)
         self._sim.reset_env(0, self.np_random, traj)
+        if self._estimators is not None:
+            self._estimators.start(self._sim, slice(0, 1))
         if self.render_mode == "human":
             self.render()
         return self._observation(start=True), self._info(reset=True)
@@ -107,8 +109,6 @@ class NatCoordEnv(gym.Env):
     def _observation(self, start: bool = False) -> np.ndarray:
         obs = self._sim.obs
         est = self._estimators
-        if est is not None:
-            (est.start if start else est.step)(self._sim, slice(0, 1))
         if self._filters is None:
             return obs[0].copy() if est is None else est.full(obs)[0]
         if start:
@@ -139,7 +139,12 @@ class NatCoordEnv(gym.Env):
                 clipped = True
                 a = 1.0 if a > 1.0 else -1.0
             act[j] = a
+        est = self._estimators
+        if est is not None:
+            est.before_step(sim)
         sim.step_one(0)
+        if est is not None:
+            est.step(sim, slice(0, 1))
         r = sim.rew[0]
         reward = float(r[0] + r[1] + r[2])
         code = int(sim.term[0])

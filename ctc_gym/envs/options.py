@@ -189,17 +189,10 @@ def _observation_filters(value: Any, h: float) -> tuple[float, ...]:
 
 def _estimator(value: Any, residual: bool) -> Any:
     """``estimator``: None, ``"kalman"``, ``"kalman+disturbance"`` or a mapping of settings
-    (:func:`ctc_gym.estimation.parse_estimator`); the plain envs only, for now."""
+    (:func:`ctc_gym.estimation.parse_estimator`)."""
     from ..estimation import parse_estimator
 
-    settings = parse_estimator(value)
-    if settings is not None and residual:
-        raise ValueError(
-            "estimator is not available in the residual env yet (its controller runs inside the "
-            "compiled step, on the measurement); use the plain env, or wrap it in "
-            "ctc_gym.estimation.EstimatedState"
-        )
-    return settings
+    return parse_estimator(value)
 
 
 #: The action dtype each registered version fixes.

@@ -176,10 +176,10 @@ class NatCoordVectorEnv(VectorEnv):
             self._sim.reset_env(i, self._rngs[i], trajs[i])
         self._autoreset[:] = False
         self._clipped = np.zeros(self.num_envs, dtype=bool)
-        if self._filters is not None:
-            self._filters.start(self._sim.obs, slice(None))
         if self._estimators is not None:
             self._estimators.start(self._sim, slice(None))
+        if self._filters is not None:
+            self._filters.start(self._sim.obs, slice(None))
         return self._observations(), self._infos(None)
 
     def _observations(self) -> np.ndarray:
@@ -201,10 +201,17 @@ class NatCoordVectorEnv(VectorEnv):
             raise ValueError(f"actions must be finite; sub-env(s) {bad} got non-finite values")
         self._clipped = clipped
         active = ~self._autoreset
+        est = self._estimators
+        if est is not None:
+            est.before_step(sim)
         sim.step_all(active)
+        if est is not None:
+            est.step(sim, active)
         self._autoreset_now = self._autoreset.copy()
         for i in np.flatnonzero(self._autoreset):
             sim.reset_env(int(i), self._rngs[i], None)
+        if est is not None:
+            est.start(sim, self._autoreset_now)
         B = self.num_envs
         rewards = np.empty(B)
         terminated = np.empty(B, dtype=bool)
@@ -225,9 +232,6 @@ class NatCoordVectorEnv(VectorEnv):
         if self._filters is not None:  # the sub-envs stepped update, those reset now start
             self._filters.update(sim.obs, active)
             self._filters.start(sim.obs, self._autoreset_now)
-        if self._estimators is not None:
-            self._estimators.step(sim, active)
-            self._estimators.start(sim, self._autoreset_now)
         return self._observations(), rewards, terminated, truncated, infos
 
     def reset_done(self, mask: np.ndarray) -> np.ndarray:
@@ -238,10 +242,10 @@ class NatCoordVectorEnv(VectorEnv):
         for i in rows:
             self._sim.reset_env(int(i), self._rngs[i], None)
             self._autoreset[i] = False
-        if self._filters is not None:
-            self._filters.start(self._sim.obs, rows)
         if self._estimators is not None:
             self._estimators.start(self._sim, rows)
+        if self._filters is not None:
+            self._filters.start(self._sim.obs, rows)
         return self._observations()
 
     def _info_block(self) -> np.ndarray:
