@@ -96,25 +96,19 @@ class ReferenceControllerPolicy:
 
 class EstimatedControllerPolicy:
     """The paper's controller on a Kalman estimate of the state (``ctc+kf``: ``kalman``;
-    ``ctc+kfd``: ``kalman+disturbance``, the estimated input offset cancelled): the plain env
-    made with ``estimator=`` (:mod:`ctc_gym.estimation`) and
-    :class:`~ctc_gym.policies.ComputedTorquePolicy`, which acts on the estimate blocks. On the
-    plain env the controller's inputs are clipped to ±``force_scale`` by its action range."""
+    ``ctc+kfd``: ``kalman+disturbance``, the estimated input offset cancelled): the zero residual
+    on the residual env made with ``estimator=`` (:mod:`ctc_gym.estimation`), whose internal
+    controller then acts on the estimate."""
 
-    env_id = PLAIN_ID
+    env_id = RESIDUAL_ID
     systems = None
 
     def __init__(self, estimator: str) -> None:
         self.env_kwargs = {"estimator": estimator}
-        self._by_env: dict[int, Any] = {}
 
-    def bind(self, env: gym.Env):
-        from ctc_gym.policies import ComputedTorquePolicy
-
-        key = id(env)
-        if key not in self._by_env:
-            self._by_env[key] = ComputedTorquePolicy(env)
-        return self._by_env[key]
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(obs)
+        return np.zeros(obs.shape[:-1] + (1,)), state
 
 
 #: The estimated-controller specs of :func:`make_policy` and their estimators.

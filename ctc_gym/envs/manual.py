@@ -204,11 +204,11 @@ def manual(system: System, residual: bool) -> str:
         "| `observation_filters` | `None` | up to 4 time constants τ [s] in [h, 100]: the observation "
         "gets, per τ, a copy of itself low-pass filtered (y ← y + (1 − e^(−h/τ))(x − y), started at "
         "the episode's first observation; blocks `filtered:<τ>` of `obs_slices`): a short history |",
-        '| `estimator` | `None` | plain envs: `"kalman"`, `"kalman+disturbance"` or a mapping of settings '
+        '| `estimator` | `None` | `"kalman"`, `"kalman+disturbance"` or a mapping of settings '
         "(`ctc_gym.estimation.parse_estimator`): the observation keeps the measurement and appends a "
         "Kalman estimate of q, q̇ (blocks `estimate_q`, `estimate_qdot`) and, with the disturbance "
-        "state, of the input offsets (`estimate_disturbance`); `ComputedTorquePolicy` acts on it. "
-        "The residual envs refuse it |",
+        "state, of the input offsets (`estimate_disturbance`); the residual env's controller and "
+        "`ComputedTorquePolicy` act on the estimate and cancel the offsets |",
         f"| `max_tracking_error` | {opts.max_tracking_error:g} | termination bound |",
         f"| `max_constraint_residual` | {opts.max_constraint_residual:g} | termination bound |",
         '| `render_mode` | `None` | `"human"` or `"rgb_array"` |',

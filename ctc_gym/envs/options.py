@@ -187,7 +187,7 @@ def _observation_filters(value: Any, h: float) -> tuple[float, ...]:
     return taus
 
 
-def _estimator(value: Any, residual: bool) -> Any:
+def _estimator(value: Any) -> Any:
     """``estimator``: None, ``"kalman"``, ``"kalman+disturbance"`` or a mapping of settings
     (:func:`ctc_gym.estimation.parse_estimator`)."""
     from ..estimation import parse_estimator
@@ -383,7 +383,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         action_dtype=_action_dtype(kwargs.get("action_dtype", "float64")),
         randomize_plant=parse_plant_randomization(kwargs.get("randomize_plant"), cls, plant_model.as_dict()),
         observation_filters=_observation_filters(kwargs.get("observation_filters"), h),
-        estimator=_estimator(kwargs.get("estimator"), residual),
+        estimator=_estimator(kwargs.get("estimator")),
         kwargs=dict(kwargs),
     )
     plants = [plant_model]
