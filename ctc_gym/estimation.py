@@ -24,6 +24,10 @@ The filter is time-varying (its covariance is propagated along the reference); t
 precomputed, so the same code serves a rotating rotor (the elastic shaft, the ACROBOTER) whose
 linearisation changes along the path. :class:`KalmanFilter` is the filter on given matrices.
 
+In the loop: the envs' ``estimator=`` argument (:class:`BatchEstimators`: the estimate appended
+to the observation, the residual env's controller acting on it) and the wrapper
+:class:`EstimatedState` (the estimate in place of the measurement, for any policy).
+
 Settings (:func:`parse_estimator`): ``"kalman"``, ``"kalman+disturbance"`` or a mapping
 ``{kind: ..., process_noise: ..., disturbance_walk: ..., rates: ...}``; see
 :class:`EstimatorSettings` for their meaning, units, defaults and ranges.
