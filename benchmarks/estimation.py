@@ -3,7 +3,8 @@
 Run: ``python -m benchmarks.estimation`` (``--seeds N`` episodes per row, default 4, on the
 held-out seeds 100000 upwards; ``--systems a,b`` the systems of the second table, default
 every registered one; ``--skip-systems`` only the cart-pole table; ``--out FILE`` also writes
-the rows as JSON). Prints two Markdown tables:
+the rows as JSON; ``--baselines`` adds a table of the cart-pole's LQR and MPC on the raw
+measurement and on the estimate). Prints two Markdown tables:
 
 * the cart-pole under 1 mm / 10 mm/s of sensor noise (nominal plant unbounded, |F| ≤ 1 N,
   |F| ≤ 0.3554 N, and a mismatched plant: m2 1.3 kg, L 1.05 m, viscous cart friction
@@ -106,6 +107,26 @@ def episodes(system: str, kwargs: dict[str, Any], estimator: str, seeds: int) ->
     }
 
 
+def baseline_episodes(which: str, kwargs: dict[str, Any], estimator: str, seeds: int) -> dict[str, float]:
+    """Mean RMS x2 error [mm] and mean peak applied |F| [N] of the cart-pole's LQR (``which`` =
+    "lqr") or MPC ("mpc") over ``seeds`` episodes, on the raw measurement (``estimator`` "raw")
+    or on :class:`~ctc_gym.estimation.EstimatedState` around the plain env."""
+    from baselines.common import rollout
+    from baselines.lqr import lqr_policy
+    from baselines.mpc import MPCPolicy
+    from ctc_gym.estimation import EstimatedState
+
+    env = gym.make("ctc_gym:CartPoleNatCoord-v1", **kwargs)
+    if estimator != "raw":
+        env = EstimatedState(env, estimator)
+    policy = lqr_policy(env) if which == "lqr" else MPCPolicy(env)
+    ms = [rollout(env, policy, SEED + s).metrics() for s in range(seeds)]
+    return {
+        "score": float(np.mean([m["rms_x2_error_mm"] for m in ms])),
+        "peak": float(np.mean([m["max_force_N"] for m in ms])),
+    }
+
+
 def main(argv: list[str] | None = None) -> None:
     from ctc_gym.models import REGISTRY
     from ctc_gym.scoring import score_name
@@ -115,6 +136,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--systems", default=",".join(sorted(REGISTRY)))
     ap.add_argument("--skip-systems", action="store_true")
     ap.add_argument("--skip-cartpole", action="store_true")
+    ap.add_argument("--baselines", action="store_true", help="also the cart-pole's LQR and MPC table")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     if not 1 <= args.seeds <= 100:
@@ -133,6 +155,21 @@ def main(argv: list[str] | None = None) -> None:
                 rows.append({"system": "cartpole", "case": case, "estimator": est, **r})
                 cells.append(f"{r['score']:.3g} / {r['peak']:.3g}")
             print(f"| {case} | " + " | ".join(cells) + " |", flush=True)
+    if args.baselines:
+        print(
+            f"\nCart-pole LQR and MPC, same noise, {args.seeds} seeds: "
+            "RMS x2 error [mm] / peak applied |F| [N]\n"
+        )
+        print("| policy, case | " + " | ".join(ESTIMATORS) + " |")
+        print("|---" * (len(ESTIMATORS) + 1) + "|")
+        for which in ("lqr", "mpc"):
+            for case, kw in list(CARTPOLE_CASES.items())[:3:2]:
+                cells = []
+                for est in ESTIMATORS:
+                    r = baseline_episodes(which, dict(kw, sensor_noise=NOISE), est, args.seeds)
+                    rows.append({"system": "cartpole", "case": f"{which}: {case}", "estimator": est, **r})
+                    cells.append(f"{r['score']:.3g} / {r['peak']:.3g}")
+                print(f"| {which}, {case} | " + " | ".join(cells) + " |", flush=True)
     if not args.skip_systems:
         print(
             f"\nEvery system, default task, sensor noise 1 mm / 10 mm/s, {args.seeds} seeds: "
