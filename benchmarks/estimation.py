@@ -4,7 +4,8 @@ Run: ``python -m benchmarks.estimation`` (``--seeds N`` episodes per row, defaul
 held-out seeds 100000 upwards; ``--systems a,b`` the systems of the second table, default
 every registered one; ``--skip-systems`` only the cart-pole table; ``--out FILE`` also writes
 the rows as JSON; ``--baselines`` adds a table of the cart-pole's LQR and MPC on the raw
-measurement and on the estimate). Prints two Markdown tables:
+measurement and on the estimate; ``--no-rates``: the cart-pole table's estimators use the
+measured positions only). Prints two Markdown tables:
 
 * the cart-pole under 1 mm / 10 mm/s of sensor noise (nominal plant unbounded, |F| ≤ 1 N,
   |F| ≤ 0.3554 N, and a mismatched plant: m2 1.3 kg, L 1.05 m, viscous cart friction
@@ -46,7 +47,7 @@ ESTIMATORS = ("raw", "kalman", "kalman+disturbance")
 SEED = 100_000
 
 
-def episodes(system: str, kwargs: dict[str, Any], estimator: str, seeds: int) -> dict[str, float]:
+def episodes(system: str, kwargs: dict[str, Any], estimator: Any, seeds: int) -> dict[str, float]:
     """Mean headline score, mean peak |commanded input| (before saturation) and the median
     cost of an env step [µs] over ``seeds`` episodes of the computed-torque controller: on the
     raw measurement (``estimator`` "raw": the residual env's own controller with a zero
@@ -137,6 +138,7 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--skip-systems", action="store_true")
     ap.add_argument("--skip-cartpole", action="store_true")
     ap.add_argument("--baselines", action="store_true", help="also the cart-pole's LQR and MPC table")
+    ap.add_argument("--no-rates", action="store_true", help="estimators on the measured positions only")
     ap.add_argument("--out", default=None)
     args = ap.parse_args(argv)
     if not 1 <= args.seeds <= 100:
@@ -151,7 +153,8 @@ def main(argv: list[str] | None = None) -> None:
         for case, kw in CARTPOLE_CASES.items():
             cells = []
             for est in ESTIMATORS:
-                r = episodes("cartpole", dict(kw, sensor_noise=NOISE), est, args.seeds)
+                setting = est if est == "raw" or not args.no_rates else {"kind": est, "rates": False}
+                r = episodes("cartpole", dict(kw, sensor_noise=NOISE), setting, args.seeds)
                 rows.append({"system": "cartpole", "case": case, "estimator": est, **r})
                 cells.append(f"{r['score']:.3g} / {r['peak']:.3g}")
             print(f"| {case} | " + " | ".join(cells) + " |", flush=True)
