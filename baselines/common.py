@@ -94,6 +94,27 @@ class ReferenceControllerPolicy:
         return np.zeros(obs.shape[:-1] + (1,)), state
 
 
+class EstimatedControllerPolicy:
+    """The paper's controller on a Kalman estimate of the state (``ctc+kf``: ``kalman``;
+    ``ctc+kfd``: ``kalman+disturbance``, the estimated input offset cancelled): the zero residual
+    on the residual env made with ``estimator=`` (:mod:`ctc_gym.estimation`), whose internal
+    controller then acts on the estimate."""
+
+    env_id = RESIDUAL_ID
+    systems = None
+
+    def __init__(self, estimator: str) -> None:
+        self.env_kwargs = {"estimator": estimator}
+
+    def predict(self, obs, state=None, episode_start=None, deterministic=True):
+        obs = np.asarray(obs)
+        return np.zeros(obs.shape[:-1] + (1,)), state
+
+
+#: The estimated-controller specs of :func:`make_policy` and their estimators.
+ESTIMATED = {"ctc+kf": "kalman", "ctc+kfd": "kalman+disturbance"}
+
+
 class AgentPolicy:
     """A trained residual agent: an SB3 model file plus its observation-normalisation stats.
 
@@ -225,9 +246,12 @@ def _read_algo(path: Path) -> str:
 
 
 def make_policy(spec: str, env: gym.Env | None = None):
-    """``zero``, ``ctc``, ``lqr``, ``mpc`` or a path to a model file/folder."""
+    """``zero``, ``ctc``, ``ctc+kf``, ``ctc+kfd``, ``lqr``, ``mpc`` or a path to a model
+    file/folder."""
     if spec == "zero":
         return ZeroPolicy()
+    if spec in ESTIMATED:
+        return EstimatedControllerPolicy(ESTIMATED[spec])
     if spec == "ctc":
         return ReferenceControllerPolicy()
     if spec == "lqr":  # the cart-pole's own LQR there, the generic one on every other system

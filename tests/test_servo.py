@@ -325,5 +325,3 @@ def test_rope_angle_output_tracks_in_closed_loop(model, level):
         errs[h] = np.max(np.abs(err))
     assert errs[0.01] < 1e-3  # [rad], against a 0.1 rad swing
     assert 1.8 <= errs[0.01] / errs[0.005] <= 2.2
-
-

@@ -41,6 +41,7 @@ _KNOWN_KWARGS = (
     "action_dtype",
     "randomize_plant",
     "observation_filters",
+    "estimator",
 )
 _CONTROLLER_KEYS = {"Kp", "Kd", "h", "tol_residual", "tol_step", "max_iterations"}
 _PLANT_KEYS = {"alpha", "beta", "substeps"}
@@ -150,6 +151,7 @@ class EnvOptions:
     action_dtype: type = np.float64
     randomize_plant: PlantRandomization | None = None
     observation_filters: tuple[float, ...] = ()
+    estimator: Any = None  #: an EstimatorSettings, or None (no estimator)
     kwargs: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -187,6 +189,14 @@ def _observation_filters(value: Any, h: float) -> tuple[float, ...]:
     if len(set(taus)) != len(taus):
         raise ValueError(f"observation_filters must be distinct; got {list(taus)}")
     return taus
+
+
+def _estimator(value: Any) -> Any:
+    """``estimator``: None, ``"kalman"``, ``"kalman+disturbance"`` or a mapping of settings
+    (:func:`ctc_gym.estimation.parse_estimator`)."""
+    from ..estimation import parse_estimator
+
+    return parse_estimator(value)
 
 
 #: The action dtype each registered version fixes.
@@ -379,6 +389,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
             kwargs.get("randomize_plant"), cls, plant_model.as_dict(), limits[1], limits[2]
         ),
         observation_filters=_observation_filters(kwargs.get("observation_filters"), h),
+        estimator=_estimator(kwargs.get("estimator")),
         kwargs=dict(kwargs),
     )
     plants = [plant_model]

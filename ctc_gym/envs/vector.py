@@ -13,6 +13,7 @@ from gymnasium.vector.utils import batch_space
 from numba import njit
 
 from .._validation import bounded_int
+from ..estimation import BatchEstimators
 from ..models.base import System
 from .batch import SimBatch
 from .core import info_keys, termination_info
@@ -124,6 +125,7 @@ class NatCoordVectorEnv(VectorEnv):
         self._time_limit = np.iinfo(np.int64).max if max_episode_steps is None else steps
         self._sim = SimBatch(opts, self.num_envs)
         self._filters = ObservationFilters(opts, self.num_envs) if opts.observation_filters else None
+        self._estimators = BatchEstimators(opts, self.num_envs) if opts.estimator is not None else None
         l = opts.nominal.l  # noqa: E741
         self.single_action_space = spaces.Box(-1.0, 1.0, shape=(l,), dtype=opts.action_dtype)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
@@ -174,13 +176,16 @@ class NatCoordVectorEnv(VectorEnv):
             self._sim.reset_env(i, self._rngs[i], trajs[i])
         self._autoreset[:] = False
         self._clipped = np.zeros(self.num_envs, dtype=bool)
+        if self._estimators is not None:
+            self._estimators.start(self._sim, slice(None))
         if self._filters is not None:
             self._filters.start(self._sim.obs, slice(None))
         return self._observations(), self._infos(None)
 
     def _observations(self) -> np.ndarray:
         obs = self._sim.obs
-        return obs.copy() if self._filters is None else self._filters.full(obs)
+        full = obs.copy() if self._filters is None else self._filters.full(obs)
+        return full if self._estimators is None else self._estimators.full(full)
 
     def step(self, actions):
         sim = self._sim
@@ -196,10 +201,17 @@ class NatCoordVectorEnv(VectorEnv):
             raise ValueError(f"actions must be finite; sub-env(s) {bad} got non-finite values")
         self._clipped = clipped
         active = ~self._autoreset
+        est = self._estimators
+        if est is not None:
+            est.before_step(sim)
         sim.step_all(active)
+        if est is not None:
+            est.step(sim, active)
         self._autoreset_now = self._autoreset.copy()
         for i in np.flatnonzero(self._autoreset):
             sim.reset_env(int(i), self._rngs[i], None)
+        if est is not None:
+            est.start(sim, self._autoreset_now)
         B = self.num_envs
         rewards = np.empty(B)
         terminated = np.empty(B, dtype=bool)
@@ -230,6 +242,8 @@ class NatCoordVectorEnv(VectorEnv):
         for i in rows:
             self._sim.reset_env(int(i), self._rngs[i], None)
             self._autoreset[i] = False
+        if self._estimators is not None:
+            self._estimators.start(self._sim, rows)
         if self._filters is not None:
             self._filters.start(self._sim.obs, rows)
         return self._observations()
