@@ -392,7 +392,7 @@ def main(argv: list[str] | None = None) -> int:
         scenarios = args.scenarios or scenario_names()
         for s in scenarios:
             load_scenario(s)
-        policies = args.policies or (["zero", "ctc", "lqr", "mpc"] + shipped_agents())
+        policies = args.policies or (["zero", "ctc", "ctc+kf", "ctc+kfd", "lqr", "mpc"] + shipped_agents())
         t0 = time.perf_counter()
         rows = evaluate(
             scenarios,
