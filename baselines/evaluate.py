@@ -4,9 +4,8 @@
                                  [--seed S] [--out DIR]
 
 With no arguments: every scenario in ctc_gym/configs/scenarios/, the baselines ``zero`` (no force) and
-``ctc`` (the paper's controller; ``ctc+kf`` and ``ctc+kfd``, not in the default list: the same
-controller on the plain env's ``kalman`` / ``kalman+disturbance`` estimate, see
-ctc_gym/estimation.py), ``lqr`` (LQR tracking of the analytical trajectory, see
+``ctc`` (the paper's controller), ``ctc+kf`` and ``ctc+kfd`` (the same controller on a
+``kalman`` / ``kalman+disturbance`` estimate of the state, see ctc_gym/estimation.py), ``lqr`` (LQR tracking of the analytical trajectory, see
 baselines/lqr.py), ``mpc`` (linear time-varying MPC on every system, with the path previewed
 and the input limits as hard constraints, see baselines/mpc.py; its solve time per step is
 reported) and every shipped agent
