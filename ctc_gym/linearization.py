@@ -20,20 +20,28 @@ import numpy as np
 from ._abi import as_array
 
 
+class ServoOutput:
+    """A general servo output h(q): (n,) -> (l,) as a callable that pickles (an env holding one,
+    through its estimator, pickles and deep-copies like any other)."""
+
+    def __init__(self, servo: Any, model: Any) -> None:
+        self.servo = servo
+        self.params = np.ascontiguousarray(model.params)
+        self.n, self.l = model.n, model.l  # noqa: E741
+
+    def __call__(self, q: np.ndarray) -> np.ndarray:
+        out = np.empty(self.l)
+        self.servo.output(as_array("output_function", "q", q, self.n), self.params, out)
+        return out
+
+
 def output_function(system: Any, model: Any):
     """The servo outputs h(q): (n,) -> (l,) of a registered system's model: the controlled
     coordinates S_cᵀ q, or the system's general servo output when it declares one."""
     servo = getattr(system, "servo", None)
     if servo is None:
         return model.output
-    params = np.ascontiguousarray(model.params)
-
-    def h(q: np.ndarray) -> np.ndarray:
-        out = np.empty(model.l)
-        servo.output(as_array("output_function", "q", q, model.n), params, out)
-        return out
-
-    return h
+    return ServoOutput(servo, model)
 
 
 class ModelFunctions:

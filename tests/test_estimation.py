@@ -349,3 +349,18 @@ def test_nees_on_the_noisy_plant_is_not_overconfident():
             break
     assert 0.25 * nx < np.mean(nees) < nx, np.mean(nees)
     assert np.mean(tight) > 10 * nx
+
+
+def test_an_env_with_an_estimator_pickles_on_a_general_servo_system():
+    """The elastic shaft's output is a general servo output (not a coordinate): the estimator
+    holds it, and the env still pickles and goes on exactly as the original."""
+    import pickle
+
+    env = gym.make("ctc_gym:ElasticShaftNatCoordResidual-v1", estimator="kalman", sensor_noise=NOISE)
+    env.reset(seed=1)
+    zero = np.zeros(env.action_space.shape, dtype=np.float32)
+    for _ in range(5):
+        env.step(zero)
+    twin = pickle.loads(pickle.dumps(env))
+    for _ in range(3):
+        np.testing.assert_array_equal(env.step(zero)[0], twin.step(zero)[0])
