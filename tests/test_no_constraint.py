@@ -152,3 +152,13 @@ def test_its_vector_env_equals_its_single_env(ids):
         o, r, _, _, _ = single.step(a[1])
         np.testing.assert_array_equal(vo[1], o)
         assert vr[1] == r
+
+
+def test_the_batched_accessors_take_a_zero_width_multiplier():
+    """With m = 0 the multipliers λ have width 0: the accessors still take a batch of them."""
+    model = TwoMass()
+    q = np.zeros((3, model.n))
+    lam = np.zeros((3, 0))
+    u = np.ones((3, model.l))
+    assert model.phi(q).shape == (3, 0)
+    assert model.contraction(q, lam, u).shape == (3, model.n, model.n)

@@ -116,7 +116,8 @@ def _as_batch(x: np.ndarray, width: int, name: str) -> tuple[np.ndarray, tuple[i
     if arr.ndim == 0 or arr.shape[-1] != width:
         raise ValueError(f"{name} must have shape (..., {width}); got shape {arr.shape}")
     batch_shape = arr.shape[:-1]
-    return np.ascontiguousarray(arr.reshape(-1, width)), batch_shape
+    rows = int(np.prod(batch_shape, dtype=np.int64))  # not reshape(-1, ·): width may be 0 (m = 0)
+    return np.ascontiguousarray(arr.reshape(rows, width)), batch_shape
 
 
 class NatCoordModel:
