@@ -3,12 +3,12 @@
     python -m baselines.evaluate [--scenarios a,b] [--policies zero,ctc,PATH] [--episodes N]
                                  [--seed S] [--out DIR]
 
-With no arguments: every scenario in ctc_gym/configs/scenarios/, the baselines ``zero`` (no force) and
-``ctc`` (the paper's controller), ``ctc+kf`` and ``ctc+kfd`` (the same controller on a
-``kalman`` / ``kalman+disturbance`` estimate of the state, see ctc_gym/estimation.py), ``lqr`` (LQR tracking of the analytical trajectory, see
-baselines/lqr.py), ``mpc`` (linear time-varying MPC on every system, with the path previewed
-and the input limits as hard constraints, see baselines/mpc.py; its solve time per step is
-reported) and every shipped agent
+With no arguments: every scenario in ctc_gym/configs/scenarios/, the baselines ``zero`` (no
+force), ``ctc`` (the paper's controller), ``ctc+kf`` and ``ctc+kfd`` (the same controller on a
+``kalman`` / ``kalman+disturbance`` estimate of the state, see ctc_gym/estimation.py), ``lqr``
+(LQR tracking of the analytical trajectory, see baselines/lqr.py), ``mpc`` (linear
+time-varying MPC on every system, with the path previewed and the input limits as hard
+constraints, see baselines/mpc.py; its solve time per step is reported) and every shipped agent
 in baselines/models/, on held-out seeds
 (S = 100000 upwards: never used in training or model selection). Writes DIR/results.json,
 DIR/results.md (scenario × policy tables of each scenario's headline score, in the unit of its

@@ -452,7 +452,7 @@ def limits_table(rows: list[dict[str, Any]]) -> str:
     return "\n".join(lines) + "\n"
 
 
-BASELINES = ("zero", "ctc", "lqr", "mpc")
+BASELINES = ("zero", "ctc", "ctc+kf", "ctc+kfd", "lqr", "mpc")
 
 
 def comparison_table(rows: list[dict[str, Any]], evaluated: list[dict[str, Any]]) -> str:
@@ -479,7 +479,7 @@ def comparison_table(rows: list[dict[str, Any]], evaluated: list[dict[str, Any]]
     ]
     for r in rows:
         scen, unit = r["scenario"], r["unit"]
-        base = {p: score(scen, p, unit) for p in ("ctc", "lqr", "mpc")}
+        base = {p: score(scen, p, unit) for p in ("ctc", "ctc+kf", "ctc+kfd", "lqr", "mpc")}
         agents = [
             (v, p)
             for (s, p), _ in by.items()
