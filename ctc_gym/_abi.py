@@ -52,22 +52,28 @@ def scratch(name: str, *shape: int, dtype: np.dtype = F64) -> Array:
     return Array(name, tuple(shape), dtype, True, True)
 
 
+def _refuse(where: str, spec: Array, got: str) -> ValueError:
+    """The one-line error of an array that is not what ``spec`` asks for (built only on failure:
+    formatting a dtype costs more than the checks)."""
+    want = f"a C-contiguous {spec.dtype} array of shape {'at least ' if spec.at_least else ''}{spec.shape}"
+    return ValueError(f"{where}: {spec.name} must be {want}; got {got}")
+
+
 def check_array(where: str, spec: Array, a: Any) -> None:
     """Raise ``ValueError`` unless ``a`` is what ``spec`` asks for (``where``: the kernel's name)."""
-    want = f"a C-contiguous {spec.dtype} array of shape {'at least ' if spec.at_least else ''}{spec.shape}"
     if not isinstance(a, np.ndarray):
-        raise ValueError(f"{where}: {spec.name} must be {want}; got {type(a).__name__}")
+        raise _refuse(where, spec, type(a).__name__)
     if a.dtype != spec.dtype:
-        raise ValueError(f"{where}: {spec.name} must be {want}; got dtype {a.dtype}")
+        raise _refuse(where, spec, f"dtype {a.dtype}")
     if a.ndim != len(spec.shape):
-        raise ValueError(f"{where}: {spec.name} must be {want}; got shape {a.shape}")
+        raise _refuse(where, spec, f"shape {a.shape}")
     if spec.at_least:
         if any(have < need for have, need in zip(a.shape, spec.shape)):
-            raise ValueError(f"{where}: {spec.name} must be {want}; got shape {a.shape}")
+            raise _refuse(where, spec, f"shape {a.shape}")
     elif a.shape != spec.shape:
-        raise ValueError(f"{where}: {spec.name} must be {want}; got shape {a.shape}")
+        raise _refuse(where, spec, f"shape {a.shape}")
     if not a.flags.c_contiguous:
-        raise ValueError(f"{where}: {spec.name} must be {want}; got a non-contiguous array")
+        raise _refuse(where, spec, "a non-contiguous array")
     if spec.writes and not a.flags.writeable:
         raise ValueError(f"{where}: {spec.name} is written by the kernel but is read-only")
 
