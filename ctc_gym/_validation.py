@@ -98,3 +98,17 @@ def gain_matrix(name: str, value: Any, n: int, coordinate_names: tuple[str, ...]
             f"got {short_repr(arr.tolist())}"
         )
     return arr
+
+
+def checked_mapping(name: str, value: Any, allowed: set[str] | tuple[str, ...]) -> dict[str, Any]:
+    """``value`` as a dict whose keys are all in ``allowed`` ({} for None), or a one-line
+    ``ValueError`` naming ``name`` and the unknown keys."""
+    if value is None:
+        return {}
+    if not isinstance(value, dict):
+        raise ValueError(f"{name} must be a mapping; got {short_repr(value)}")
+    unknown = set(value) - set(allowed)
+    if unknown:
+        shown = sorted(short_repr(k, 40) for k in unknown)
+        raise ValueError(f"unknown key(s) {shown} in {name}; allowed: {sorted(allowed)}")
+    return dict(value)

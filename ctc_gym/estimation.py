@@ -41,7 +41,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from ._validation import in_range, short_repr
+from ._validation import checked_mapping, in_range, short_repr
 
 #: The estimator kinds.
 KINDS = ("kalman", "kalman+disturbance")
@@ -118,10 +118,7 @@ def parse_estimator(value: Any, name: str = "estimator") -> EstimatorSettings | 
         value = {"kind": value}
     if not isinstance(value, dict):
         raise ValueError(f"{name} must be None, one of {list(KINDS)} or a mapping; got {short_repr(value)}")
-    unknown = set(value) - set(_KEYS)
-    if unknown:
-        shown = sorted(short_repr(k, 40) for k in unknown)
-        raise ValueError(f"unknown key(s) {shown} in {name}; allowed: {sorted(_KEYS)}")
+    value = checked_mapping(name, value, _KEYS)
     kind = value.get("kind", KINDS[0])
     if not isinstance(kind, str) or kind not in KINDS:
         raise ValueError(f"{name}.kind must be one of {list(KINDS)}; got {short_repr(kind)}")

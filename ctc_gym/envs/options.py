@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from .. import schema
-from .._validation import bounded_int, finite_float, in_range, short_repr
+from .._validation import bounded_int, checked_mapping, finite_float, in_range, short_repr
 from ..models import DEFAULT_SYSTEM
 from ..models.base import NatCoordModel, System, get_system
 from ..plant import check_force_limit
@@ -76,18 +76,6 @@ def _setting(name: str, value: Any) -> Any:
     if s.integer:
         return bounded_int(name, value, int(s.low), int(s.high))
     return in_range(name, value, s.low, s.high)
-
-
-def _mapping(name: str, value: Any, allowed: set[str] | tuple[str, ...]) -> dict[str, Any]:
-    if value is None:
-        return {}
-    if not isinstance(value, dict):
-        raise ValueError(f"{name} must be a mapping; got {short_repr(value)}")
-    unknown = set(value) - set(allowed)
-    if unknown:
-        shown = sorted(short_repr(k, 40) for k in unknown)
-        raise ValueError(f"unknown key(s) {shown} in {name}; allowed: {sorted(allowed)}")
-    return dict(value)
 
 
 @dataclass(frozen=True)
@@ -245,14 +233,14 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
     if not sys_.environments:
         raise ValueError(f"system {system!r} has no environments yet (its servo outputs are not coordinates)")
     cls = sys_.model
-    model_kw = _mapping("model", kwargs.get("model"), cls.param_names)
+    model_kw = checked_mapping("model", kwargs.get("model"), cls.param_names)
     nominal = cls(**model_kw, prefix="model")
     plant_kw = dict(nominal.as_dict())
-    given_params = _mapping("plant_params", kwargs.get("plant_params"), cls.param_names)
+    given_params = checked_mapping("plant_params", kwargs.get("plant_params"), cls.param_names)
     plant_kw.update(given_params)
     if kwargs.get("friction") and not sys_.friction:
         raise ValueError(f"friction: the {system} system has no friction to set")
-    friction = _mapping("friction", kwargs.get("friction"), tuple(sys_.friction))
+    friction = checked_mapping("friction", kwargs.get("friction"), tuple(sys_.friction))
     for key, target in sys_.friction.items():
         if key in friction:
             if target in given_params:  # one value per parameter: never one silently ignored
@@ -275,14 +263,14 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         "Kd": cls.default_gains[1],
         **schema.defaults("controller"),
     }
-    ctrl.update(_mapping("controller", kwargs.get("controller"), _CONTROLLER_KEYS))
+    ctrl.update(checked_mapping("controller", kwargs.get("controller"), _CONTROLLER_KEYS))
     from .._validation import gain_matrix
 
     Kp = gain_matrix("controller.Kp", ctrl["Kp"], nominal.n, nominal.coordinate_names)
     Kd = gain_matrix("controller.Kd", ctrl["Kd"], nominal.n, nominal.coordinate_names)
     h = _setting("controller.h", ctrl["h"])
     plant = {k: v for k, v in schema.defaults("plant").items() if k in _PLANT_KEYS}
-    plant.update(_mapping("plant", kwargs.get("plant"), _PLANT_KEYS))
+    plant.update(checked_mapping("plant", kwargs.get("plant"), _PLANT_KEYS))
 
     trajectory = parse_trajectory("trajectory", kwargs.get("trajectory"), cls, None)
     if trajectory.duration / h > MAX_EPISODE_STEPS + 0.5:  # before the time grid is allocated
@@ -308,7 +296,7 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
     elif randomize is None or randomize is False:
         randomize = None
     else:
-        randomize = _mapping("randomize_trajectory", randomize, RANDOM_KEYS)
+        randomize = checked_mapping("randomize_trajectory", randomize, RANDOM_KEYS)
         filled = {}
         for key in RANDOM_KEYS:
             rng = randomize.get(key, DEFAULT_RANDOMIZATION[key])
@@ -326,9 +314,9 @@ def parse_options(residual: bool, render_modes: list[str], **kwargs: Any) -> Env
         randomize = filled
 
     delay = bounded_int("actuator_delay_steps", kwargs.get("actuator_delay_steps", 0), 0, MAX_DELAY_STEPS)
-    noise = _mapping("sensor_noise", kwargs.get("sensor_noise"), ("position", "velocity"))
+    noise = checked_mapping("sensor_noise", kwargs.get("sensor_noise"), ("position", "velocity"))
     weights = {"tracking": 1.0, "swing": 0.1, "effort": 0.01}
-    weights.update(_mapping("reward_weights", kwargs.get("reward_weights"), tuple(weights)))
+    weights.update(checked_mapping("reward_weights", kwargs.get("reward_weights"), tuple(weights)))
     for key, val in weights.items():
         weights[key] = in_range(f"reward_weights.{key}", val, *WEIGHT_RANGE)
     preview_steps = bounded_int("preview_steps", kwargs.get("preview_steps", 10), 0, MAX_PREVIEW_STEPS)
@@ -456,7 +444,7 @@ def parse_plant_randomization(
         force_lower = force_upper = np.array([np.inf])
     if raw is None:
         return None
-    raw = _mapping("randomize_plant", raw, tuple(cls.param_names) + _PLANT_EXTRAS)
+    raw = checked_mapping("randomize_plant", raw, tuple(cls.param_names) + _PLANT_EXTRAS)
     params = []
     for name in cls.param_names:  # the model's order: the order of the draws
         if name in raw:
@@ -465,7 +453,7 @@ def parse_plant_randomization(
         cls(**dict(fixed, **corner), prefix="randomize_plant")  # the model's own ranges
     limit, scale, p_unbounded = None, None, 0.0
     if "force_limit" in raw:
-        fl = _mapping(
+        fl = checked_mapping(
             "randomize_plant.force_limit", raw["force_limit"], ("range", "scale", "unbounded_probability")
         )
         if ("range" in fl) == ("scale" in fl):
@@ -500,7 +488,7 @@ def parse_plant_randomization(
             int(bounded_int(f"randomize_plant.actuator_delay_steps[{i}]", v, 0, MAX_DELAY_STEPS))
             for i, v in enumerate(d)
         )
-    noise = _mapping("randomize_plant.sensor_noise", raw.get("sensor_noise"), ("position", "velocity"))
+    noise = checked_mapping("randomize_plant.sensor_noise", raw.get("sensor_noise"), ("position", "velocity"))
     npos = nvel = None
     if "position" in noise:
         npos = _range_pair(
@@ -579,7 +567,7 @@ def _force_bounds(raw: Any, model: NatCoordModel) -> tuple[np.ndarray, np.ndarra
     if not isinstance(raw, dict):
         limit = check_force_limit(raw, l, "force_limit", top, FORCE_RANGE[0])
         return limit, -limit, limit.copy()
-    bounds = _mapping("force_limit", raw, ("lower", "upper"))
+    bounds = checked_mapping("force_limit", raw, ("lower", "upper"))
     if set(bounds) != {"lower", "upper"}:
         raise ValueError("force_limit as a mapping needs both lower and upper: lists of one bound per input")
     out = {}
