@@ -571,9 +571,7 @@ class _Trainer:
             scores = [rollout(env, _P(), s).metrics()[metric] for s in seeds]
             if kind != "absolute":
                 if name not in self._ctc_scores:  # the controller on the same episodes, once
-                    self._ctc_scores[name] = [
-                        rollout(env, ReferenceControllerPolicy(), s).metrics()[metric] for s in seeds
-                    ]
+                    self._ctc_scores[name] = self._controller_scores(kwargs, seeds)
                 scores = [e / max(c, 1e-12) for e, c in zip(scores, self._ctc_scores[name])]
             env.close()
             parts[name] = float(np.mean(scores))
@@ -581,6 +579,17 @@ class _Trainer:
         mean = float(np.mean(list(parts.values())))
         worst = max(parts.values())
         return 1.0 + worst if kind == "no_harm" and worst > 1.0 else mean
+
+    def _controller_scores(self, kwargs: dict[str, Any], seeds: list[int]) -> list[float]:
+        """The headline metric of the paper's controller alone (``ctc``: the zero residual, on the
+        measured state: an agent's ``estimator`` is part of the agent, not of the yardstick) on the
+        validation episodes ``seeds`` of the scenario ``kwargs``."""
+        plain = {k: v for k, v in kwargs.items() if k != "estimator"}
+        env = gym.make(scenario_env_id(RESIDUAL_ID, plain), **plain)
+        try:
+            return [rollout(env, ReferenceControllerPolicy(), s).metrics()[self.score_metric] for s in seeds]
+        finally:
+            env.close()
 
     def _load_checkpoint(self, ckpt_dir: Path, venv):
         """The newest checkpoint that loads, as (model, vecnorm, steps); None if there is none.

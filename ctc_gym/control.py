@@ -194,6 +194,52 @@ class ControllerBinding:
             self._reset(*mem, self.level, q, qdot, desired, params, mass_inv, h, tol, max_iterations, *work)
         )
 
+    def control(
+        self,
+        mem: Memory,
+        desired: np.ndarray,
+        q: np.ndarray,
+        qdot: np.ndarray,
+        params: np.ndarray,
+        mass_inv: np.ndarray,
+        opts: Any,
+        q_des: np.ndarray,
+        qdot_des: np.ndarray,
+        stats: np.ndarray,
+        work: Workspace,
+        start: bool = False,
+    ) -> bool:
+        """One control step with the gains and tolerances of ``opts`` (an env's options:
+        ``Kp``, ``Kd`` (n, n), ``h`` [s], ``tol_residual``, ``tol_step``, ``max_iterations``):
+        with ``start``, ``mem`` first restarts from the measurement (:meth:`reset`, ``stats``
+        zeroed), then :meth:`step`. Returns False, with nothing stepped, if the restart found no
+        usable memory."""
+        if start:
+            tols = (opts.h, opts.tol_residual, opts.max_iterations)
+            if self.reset(mem, q, qdot, desired, params, mass_inv, *tols, work) < 0:
+                return False
+            stats[:] = 0.0
+        self.step(
+            mem,
+            desired,
+            q,
+            qdot,
+            params,
+            mass_inv,
+            opts.Kp,
+            opts.Kd,
+            opts.h,
+            opts.tol_residual,
+            opts.tol_step,
+            opts.max_iterations,
+            False,
+            q_des,
+            qdot_des,
+            stats,
+            work,
+        )
+        return True
+
     def step(
         self,
         mem: Memory,

@@ -568,46 +568,12 @@ class BatchEstimators:
         mem = Memory(sim.w[b], sim.w_prev[b], sim.qu_prev[b], sim.yu_prev[b])
         yc = np.ascontiguousarray(sim.obs[b, self.slices["desired"]].reshape(3, self.l))
         q, v = np.ascontiguousarray(est.q_hat), np.ascontiguousarray(est.qdot_hat)
-        if start:
-            if (
-                ctrl.reset(
-                    mem,
-                    q,
-                    v,
-                    yc,
-                    sim.pn,
-                    sim.minvn,
-                    opts.h,
-                    opts.tol_residual,
-                    opts.max_iterations,
-                    self._work,
-                )
-                < 0
-            ):
-                return  # the measurement's start stays
-            sim.stats[b] = 0.0
-        else:
+        if not start:
             for keep, now in zip(self._saved, mem):
                 now[:] = keep[b]
-        ctrl.step(
-            mem,
-            yc,
-            q,
-            v,
-            sim.pn,
-            sim.minvn,
-            opts.Kp,
-            opts.Kd,
-            opts.h,
-            opts.tol_residual,
-            opts.tol_step,
-            opts.max_iterations,
-            False,
-            sim.qdes[b],
-            sim.ydes[b],
-            sim.stats[b],
-            self._work,
-        )
+        outs = (sim.qdes[b], sim.ydes[b], sim.stats[b])
+        if not ctrl.control(mem, yc, q, v, sim.pn, sim.minvn, opts, *outs, self._work, start=start):
+            return  # the measurement's start stays
         sim.uctc[b] = ctrl.inputs(sim.w[b]) - est.disturbance
         sl, ob = self.slices, sim.obs[b]
         ob[sl["force_reference"]] = np.clip(sim.uctc[b], -OBS_BOUND, OBS_BOUND)

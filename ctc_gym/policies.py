@@ -98,40 +98,10 @@ class ComputedTorquePolicy:
             v = np.ascontiguousarray(obs[b, self._v_at])
             yc = np.ascontiguousarray(obs[b, sl["desired"]].reshape(3, self.l))
             mem = self.binding.unpack(state[b])
-            if starts[b]:  # memory from the measurement, made consistent with the nominal model
-                ok = self.binding.reset(
-                    mem,
-                    q,
-                    v,
-                    yc,
-                    self._p,
-                    self._minv,
-                    opts.h,
-                    opts.tol_residual,
-                    opts.max_iterations,
-                    self._work,
-                )
-                if ok < 0:
-                    raise ValueError(f"observation {b} cannot start the controller: {obs[b]!r}")
-            self.binding.step(
-                mem,
-                yc,
-                q,
-                v,
-                self._p,
-                self._minv,
-                opts.Kp,
-                opts.Kd,
-                opts.h,
-                opts.tol_residual,
-                opts.tol_step,
-                opts.max_iterations,
-                False,
-                self._qdes,
-                self._ydes,
-                self._stats,
-                self._work,
-            )
+            # with a new episode, the memory starts from the measurement (made consistent)
+            args = (mem, yc, q, v, self._p, self._minv, opts, self._qdes, self._ydes, self._stats, self._work)
+            if not self.binding.control(*args, start=bool(starts[b])):
+                raise ValueError(f"observation {b} cannot start the controller: {obs[b]!r}")
             u = self.binding.inputs(mem.w)
             if self._d_at is not None:  # cancel the estimated input offset
                 u = u - obs[b, self._d_at]

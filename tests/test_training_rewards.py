@@ -263,6 +263,41 @@ def test_no_harm_validation_ranks_every_harmless_policy_above_any_harmful_one(tm
     assert read_best(csv_path) == pytest.approx(1.0)
 
 
+
+def test_validation_measures_an_agent_with_an_estimator_against_the_controller_on_the_measurement(tmp_path):
+    """An agent's ``estimator`` is part of the agent: its validation ratio divides by the plain
+    controller on the measured state, so a zero residual on the Kalman estimate scores ctc+kf's
+    ratio to ctc (well below 1 under sensor noise), from independent rollouts of the same seeds."""
+    import argparse
+
+    from baselines.common import RESIDUAL_ID, load_scenario, rollout, scenario_env_id
+    from baselines.train_residual import VALIDATION_SEED, _Trainer
+    from ctc_gym.scoring import PRIMARY
+
+    args = argparse.Namespace(
+        algo="ppo",
+        scenario="noisy",
+        timesteps=1,
+        seed=0,
+        out=str(tmp_path),
+        resume=False,
+        env_kwargs={"estimator": "kalman"},
+        hp={"validation": "relative", "eval_episodes": 1},
+    )
+    trainer = _Trainer(args)
+
+    class Vecnorm:
+        def normalize_obs(self, obs):
+            return obs
+
+    score = trainer.validate(_Fixed(0.0), Vecnorm())
+    kwargs = {**load_scenario("noisy"), **trainer.hp["env_kwargs"]}
+    plain = {k: v for k, v in kwargs.items() if k != "estimator"}
+    mine = rollout(gym.make(scenario_env_id(RESIDUAL_ID, kwargs), **kwargs), _Fixed(0.0), VALIDATION_SEED)
+    ctc = rollout(gym.make(scenario_env_id(RESIDUAL_ID, plain), **plain), _Fixed(0.0), VALIDATION_SEED)
+    expected = mine.metrics()[PRIMARY] / ctc.metrics()[PRIMARY]
+    assert score == pytest.approx(expected, rel=1e-12) and score < 0.8
+
 class _Fixed:
     """A constant residual on the env's own observation (no normalisation)."""
 
