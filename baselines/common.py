@@ -113,6 +113,8 @@ class EstimatedControllerPolicy:
 
 #: The estimated-controller specs of :func:`make_policy` and their estimators.
 ESTIMATED = {"ctc+kf": "kalman", "ctc+kfd": "kalman+disturbance"}
+#: The baselines of :func:`make_policy` by name (every other spec is an agent folder or file).
+BASELINES = ("zero", "ctc", "ctc+kf", "ctc+kfd", "lqr", "mpc")
 
 
 class AgentPolicy:

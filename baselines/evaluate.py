@@ -42,6 +42,7 @@ from ctc_gym.models import get_system
 from ctc_gym.scoring import display_unit, metric_unit, primary, score_label, score_name, summarize
 
 from .common import (
+    BASELINES,
     HELD_OUT_SEED,
     UsageError,
     acts_on,
@@ -144,11 +145,7 @@ def evaluate(
 
 
 def _label(spec: str) -> str:
-    return (
-        spec
-        if spec in ("zero", "ctc", "ctc+kf", "ctc+kfd", "lqr", "mpc")
-        else Path(spec).name.replace(".zip", "")
-    )
+    return spec if spec in BASELINES else Path(spec).name.replace(".zip", "")
 
 
 def _score_labels(rows: list[dict[str, Any]]) -> dict[str, str]:
@@ -192,6 +189,9 @@ def results_table(rows: list[dict[str, Any]]) -> str:
     relative = relative_table(rows)
     if relative:
         text += "\n" + relative
+    against = mpc_table(rows)
+    if against:
+        text += "\n" + against
     if solve:
         text += (
             "\nMPC solve time per control step [µs] (median / max): "
@@ -256,6 +256,31 @@ def relative_table(rows: list[dict[str, Any]], reps: int = 5000) -> str:
             f"{len(worse)} of {len(names)}{': ' + ', '.join(worse) if worse else ''} |"
         )
     return "\n".join(lines) + "\n"
+
+
+def mpc_table(rows: list[dict[str, Any]]) -> str:
+    """Markdown table: for each agent (every policy that is not one of ``BASELINES``), the
+    scenarios where MPC's mean headline score is lower than the agent's, with the agent's score
+    over MPC's (how much MPC beats it by), of the scenarios where both ran."""
+    score = {(r["scenario"], r["policy"]): r["metrics"][r["score"]]["mean"] for r in rows}
+    agents = [p for p in dict.fromkeys(r["policy"] for r in rows) if p not in BASELINES]
+    lines = []
+    for p in agents:
+        both = [s for (s, q) in score if q == p and (s, "mpc") in score]
+        beaten = [(s, score[(s, p)] / max(score[(s, "mpc")], 1e-300)) for s in both]
+        beaten = [(s, f) for s, f in beaten if f > 1.0]
+        where = ", ".join(f"{s} ({f:.3g}×)" for s, f in sorted(beaten, key=lambda sf: -sf[1]))
+        lines.append(f"| {p} | {len(beaten)} of {len(both)}{': ' + where if where else ''} |")
+    if not lines:
+        return ""
+    head = [
+        "Where MPC beats each agent: the scenarios where MPC's mean score is lower, with the "
+        "agent's score over MPC's",
+        "",
+        "| agent | MPC better on |",
+        "|---|---|",
+    ]
+    return "\n".join(head + lines) + "\n"
 
 
 def force_table(rows: list[dict[str, Any]]) -> str:
@@ -367,8 +392,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--policies",
         type=_csv,
-        help="comma-separated: zero, ctc, lqr, mpc, or model paths (default: those four and every "
-        "shipped agent)",
+        help="comma-separated: zero, ctc, ctc+kf, ctc+kfd, lqr, mpc, or model paths (default: those "
+        "six and every shipped agent)",
     )
     parser.add_argument("--episodes", type=int, default=3, help="episodes per cell (default 3)")
     parser.add_argument(

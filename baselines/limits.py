@@ -57,7 +57,7 @@ import numpy as np
 from ctc_gym._io import atomic_write_text
 from ctc_gym.scoring import EpisodeRecorder, display_unit, error_name
 
-from .common import PLAIN_ID, UsageError, load_scenario, scenario_env_id, scenario_names
+from .common import BASELINES, PLAIN_ID, UsageError, load_scenario, scenario_env_id, scenario_names
 from .linear import (
     Partition,
     ReferenceLinearization,
@@ -450,9 +450,6 @@ def limits_table(rows: list[dict[str, Any]]) -> str:
             f"{replay(r['replay']['refined']) if 'refined' in r['replay'] else '—'} | {limit} | {r['note']} |"
         )
     return "\n".join(lines) + "\n"
-
-
-BASELINES = ("zero", "ctc", "ctc+kf", "ctc+kfd", "lqr", "mpc")
 
 
 def comparison_table(rows: list[dict[str, Any]], evaluated: list[dict[str, Any]]) -> str:

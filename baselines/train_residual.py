@@ -696,7 +696,11 @@ class _Trainer:
         atomic_write_text(out / "config.yml", yaml.safe_dump(hp, sort_keys=True))
         atomic_write_text(out / "args.yml", yaml.safe_dump(vars(args), sort_keys=True))
         atomic_write_text(out / "command.txt", command_line(args) + "\n")
-        atomic_write_text(out / "env_kwargs.yml", yaml.safe_dump(hp.get("env_kwargs") or {}, sort_keys=True))
+        # the agent's own arguments, and the system it acts on (an agent applies to that one only)
+        own = dict(hp.get("env_kwargs") or {})
+        if "system" in self.env_kwargs:
+            own["system"] = self.env_kwargs["system"]
+        atomic_write_text(out / "env_kwargs.yml", yaml.safe_dump(own, sort_keys=True))
         atomic_write_text(out / "algo.txt", args.algo + "\n")
         csv_log = _resumable_csv(out / "progress.csv", keep_until=self.resumed_from if loaded else None)
         model.set_logger(Logger(str(out), [csv_log]))

@@ -197,3 +197,17 @@ def test_a_deterministic_scenario_runs_once_and_counts_for_every_seed(tmp_path):
     assert [r["computed_episodes"] for r in every] == [2, 2]
     for a, b in zip(once, every):
         assert a["metrics"] == b["metrics"] and a["episode_scores"] == b["episode_scores"]
+
+
+def test_the_mpc_table_lists_where_mpc_beats_each_agent_and_by_how_much():
+    from baselines.evaluate import mpc_table
+
+    def row(scenario, policy, mean):
+        return {"scenario": scenario, "policy": policy, "score": "s", "metrics": {"s": {"mean": mean}}}
+
+    rows = [row("a", "mpc", 1.0), row("b", "mpc", 4.0), row("a", "ctc", 9.0)]
+    rows += [row("a", "agent", 2.5), row("b", "agent", 1.0), row("c", "agent", 1.0)]  # no mpc on c
+    text = mpc_table(rows)
+    assert "| agent | 1 of 2: a (2.5×) |" in text.splitlines()
+    assert "ctc" not in text.split("|---|---|")[1]  # baselines are not agents
+    assert mpc_table([row("a", "mpc", 1.0), row("a", "ctc", 2.0)]) == ""

@@ -272,3 +272,47 @@ def test_every_system_renders_an_rgb_frame(name, monkeypatch):
     assert frame.shape == (400, 600, 3) and frame.dtype == np.uint8
     assert frame.std() > 0 and not np.array_equal(frame, first)  # something is drawn, and it moves
     env.close()
+
+
+def _declared(**model_attrs):
+    """The cart-pole's declaration with its model's class attributes changed."""
+    import dataclasses
+
+    base = REGISTRY["cartpole"]
+    model = type("Changed", (base.model,), model_attrs)
+    return dataclasses.replace(base, model=model, name="changed", stem="Changed")
+
+
+@pytest.mark.parametrize(
+    "attrs, message",
+    [
+        ({"controlled": (2, 5)}, r"controlled must be 1 distinct indices in \[0, 2\]"),
+        ({"controlled": (0.5,)}, "controlled must be a tuple of coordinate indices"),
+        ({"kernels": None}, "kernels must be a ModelKernels of compiled functions; got NoneType"),
+        ({"coordinate_units": ("m",)}, r"coordinate_units must have one unit per coordinate \(3\)"),
+        ({"input_names": ()}, "input_names/input_units: 1 to 3 inputs, one unit each; got 0"),
+        ({"input_names": ("F", 3)}, "input_names must be a tuple of non-empty strings"),
+        ({"num_constraints": 3}, r"num_constraints must be an int in \[0, 2\]"),
+        ({"default_gains": ((1.0,), (1.0,))}, "default_gains must be .* two tuples of 3 finite gains"),
+        ({"default_force_scale": -1.0}, "default_force_scale must be a finite number > 0"),
+    ],
+)
+def test_a_bad_declaration_is_refused_when_declared_naming_the_field(attrs, message):
+    with pytest.raises(ValueError, match=f"^changed: model Changed.{message}") as info:
+        _declared(**attrs)
+    assert "\n" not in str(info.value)
+
+
+def test_a_bad_system_field_is_refused_naming_it():
+    import dataclasses
+
+    base = REGISTRY["cartpole"]
+    for change, message in [
+        ({"name": "Bad Name"}, "name must be lower-case"),
+        ({"stem": "lower"}, "stem must be a capitalised identifier"),
+        ({"servo_level": "jerk"}, "servo_level must be one of"),
+        ({"versions": ("v2",)}, "versions must be some of"),
+        ({"outputs": ()}, r"outputs must be a tuple of one Quantity per input \(1\)"),
+    ]:
+        with pytest.raises(ValueError, match=message):
+            dataclasses.replace(base, **{"name": "changed", "stem": "Changed", **change})

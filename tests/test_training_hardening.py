@@ -20,8 +20,15 @@ from baselines import train_residual as tr
 from baselines.common import MODEL_DIR, AgentPolicy, UsageError
 
 ROOT = Path(__file__).resolve().parents[1]
-#: Shipped agents not named after the scenario they were trained on.
-TRAINED_ON = {"generalist": "randomized"}
+#: Shipped agents not named after the scenario they were trained on (a system's agent is named
+#: after the system).
+TRAINED_ON = {
+    "generalist": "randomized",
+    "crane": "crane_randomized",
+    "uav": "uav_randomized",
+    "shaft": "shaft_randomized",
+    "acroboter": "acroboter_randomized",
+}
 #: A PPO recipe small enough for tests: 256 steps per update, a checkpoint every update.
 TINY = "{n_steps: 32, batch_size: 64, n_epochs: 1, eval_freq: 512, eval_episodes: 1, checkpoint_freq: 256}"
 
@@ -375,22 +382,38 @@ def test_shipped_command_reproduces_the_agents_recipe(name):
     config = yaml.safe_load((folder / "config.yml").read_text())
     assert config.pop("n_timesteps", recorded["timesteps"]) == recorded["timesteps"]  # newer runs record it
     assert hp == config
+    from baselines.common import load_scenario, scenario_system
+
+    own = yaml.safe_load((folder / "env_kwargs.yml").read_text()) or {}
+    assert scenario_system(own) == scenario_system(load_scenario(args.scenario))  # acts on its system only
 
 
 def test_train_shipped_sh_runs_the_shipped_commands():
     text = (ROOT / "baselines" / "train_shipped.sh").read_text()
     assert "/tmp/" not in text
-    calls = {}
+    calls, batch, batches = {}, 0, {}  # a batch: the runs started together, up to a `wait`
     for line in text.splitlines():
         if line.startswith("run runs/"):
             words = shlex.split(line.rstrip(" &"))
             calls[words[1]] = words[2:]
+            batches[words[1]] = batch
+        batch += line.strip() == "wait"
     expected = {}
     for command in _shipped_commands().values():
         argv = shlex.split(command)[3:]
         out = argv.index("--out")
         expected[argv[out + 1]] = argv[:out] + argv[out + 2 :]
-    assert calls == expected
+    assert {k: calls.get(k) for k in expected} == expected
+    # the other runs are first stages that shipped agents train on from (init_from: runs/...),
+    # each in a batch that ends before the agent that starts from it starts
+    firsts = set()
+    for d in (d for d in MODEL_DIR.iterdir() if d.is_dir()):
+        start = (yaml.safe_load((d / "config.yml").read_text()) or {}).get("init_from") or ""
+        if start.startswith("runs/"):
+            argv = shlex.split((d / "command.txt").read_text())
+            assert batches[start] < batches[argv[argv.index("--out") + 1]]
+            firsts.add(start)
+    assert set(calls) - set(expected) == firsts
     assert os.access(ROOT / "baselines" / "train_shipped.sh", os.R_OK)
 
 

@@ -263,7 +263,6 @@ def test_no_harm_validation_ranks_every_harmless_policy_above_any_harmful_one(tm
     assert read_best(csv_path) == pytest.approx(1.0)
 
 
-
 def test_validation_measures_an_agent_with_an_estimator_against_the_controller_on_the_measurement(tmp_path):
     """An agent's ``estimator`` is part of the agent: its validation ratio divides by the plain
     controller on the measured state, so a zero residual on the Kalman estimate scores ctc+kf's
@@ -297,6 +296,7 @@ def test_validation_measures_an_agent_with_an_estimator_against_the_controller_o
     ctc = rollout(gym.make(scenario_env_id(RESIDUAL_ID, plain), **plain), _Fixed(0.0), VALIDATION_SEED)
     expected = mine.metrics()[PRIMARY] / ctc.metrics()[PRIMARY]
     assert score == pytest.approx(expected, rel=1e-12) and score < 0.8
+
 
 class _Fixed:
     """A constant residual on the env's own observation (no normalisation)."""

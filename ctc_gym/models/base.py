@@ -401,6 +401,7 @@ class System:
     aliases: dict[str, str] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
+        _check_declaration(self)
         m = self.model
         controlled = tuple(m.coordinate_names[c] for c in m.controlled)
         if self.servo is None and tuple(q.name for q in self.outputs) != controlled:
@@ -437,6 +438,75 @@ class System:
         if not self.environments:
             return []
         return [f"{self.env_name(r)}-{v}" for r in (False, True) for v in self.versions]
+
+
+def _names(value: Any) -> bool:
+    return isinstance(value, tuple) and all(isinstance(v, str) and v for v in value)
+
+
+def _check_declaration(system: System) -> None:
+    """Refuse a malformed declaration when the :class:`System` is built (before anything is
+    compiled or registered): a one-line ``ValueError`` naming the system and the field."""
+    import re
+
+    from ..servo import LEVELS
+
+    who = system.name if isinstance(system.name, str) and system.name else "system"
+    if not isinstance(system.name, str) or not re.fullmatch(r"[a-z][a-z0-9_]*", system.name):
+        raise ValueError(f"{who}: name must be lower-case letters, digits and _; got {system.name!r}")
+    if not isinstance(system.stem, str) or not re.fullmatch(r"[A-Z][A-Za-z0-9]*", system.stem):
+        raise ValueError(f"{who}: stem must be a capitalised identifier (the ids' stem); got {system.stem!r}")
+    m = system.model
+    if not (isinstance(m, type) and issubclass(m, NatCoordModel)):
+        raise ValueError(f"{who}: model must be a NatCoordModel subclass; got {type(m).__name__}")
+    mn = f"{who}: model {m.__name__}"
+    for field_name in ("coordinate_names", "coordinate_units", "input_names", "input_units", "param_names"):
+        if not _names(getattr(m, field_name, None)):
+            raise ValueError(f"{mn}.{field_name} must be a tuple of non-empty strings")
+    n, nu = len(m.coordinate_names), len(m.input_names)
+    if len(set(m.coordinate_names)) != n or n == 0:
+        raise ValueError(f"{mn}.coordinate_names must be distinct, at least one")
+    if len(m.coordinate_units) != n:
+        raise ValueError(
+            f"{mn}.coordinate_units must have one unit per coordinate ({n}); got {len(m.coordinate_units)}"
+        )
+    if len(m.input_units) != nu or nu == 0 or nu > n:
+        raise ValueError(
+            f"{mn}.input_names/input_units: 1 to {n} inputs, one unit each; got {nu} and {len(m.input_units)}"
+        )
+    k = getattr(m, "num_constraints", None)
+    if not isinstance(k, int) or isinstance(k, bool) or not 0 <= k < n:
+        raise ValueError(f"{mn}.num_constraints must be an int in [0, {n - 1}]; got {k!r}")
+    c = getattr(m, "controlled", None)
+    if not (isinstance(c, tuple) and all(isinstance(i, int) and not isinstance(i, bool) for i in c)):
+        raise ValueError(f"{mn}.controlled must be a tuple of coordinate indices; got {c!r}")
+    if c and (len(set(c)) != len(c) or not all(0 <= i < n for i in c) or len(c) != nu):
+        raise ValueError(
+            f"{mn}.controlled must be {nu} distinct indices in [0, {n - 1}] (one per input); got {c!r}"
+        )
+    if not c and system.servo is None:
+        raise ValueError(f"{mn}.controlled is empty: the outputs are then a general servo (System.servo)")
+    kernels = getattr(m, "kernels", None)
+    if not isinstance(kernels, ModelKernels) or not all(callable(f) for f in kernels):
+        raise ValueError(
+            f"{mn}.kernels must be a ModelKernels of compiled functions; got {type(kernels).__name__}"
+        )
+    gains = getattr(m, "default_gains", None)
+    ok = isinstance(gains, tuple) and len(gains) == 2
+    ok = ok and all(isinstance(g, tuple) and len(g) == n for g in gains)
+    if not ok or not all(isinstance(v, (int, float)) and np.isfinite(v) and v >= 0 for g in gains for v in g):
+        raise ValueError(f"{mn}.default_gains must be (K_P, K_D): two tuples of {n} finite gains >= 0")
+    scale = m.default_force_scale
+    if not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0):
+        raise ValueError(f"{mn}.default_force_scale must be a finite number > 0; got {scale!r}")
+    if not _names(m.derived_names) and m.derived_names != () or len(m.derived_units) != len(m.derived_names):
+        raise ValueError(f"{mn}.derived_names/derived_units must be tuples of names, one unit each")
+    if system.servo_level not in LEVELS:
+        raise ValueError(f"{who}: servo_level must be one of {list(LEVELS)}; got {system.servo_level!r}")
+    if not system.versions or not set(system.versions) <= {"v0", "v1"}:
+        raise ValueError(f"{who}: versions must be some of ('v0', 'v1'); got {system.versions!r}")
+    if not (isinstance(system.outputs, tuple) and len(system.outputs) == nu):
+        raise ValueError(f"{who}: outputs must be a tuple of one Quantity per input ({nu})")
 
 
 #: The systems, by name, in the order they were registered.
