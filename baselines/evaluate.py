@@ -267,6 +267,8 @@ def mpc_table(rows: list[dict[str, Any]]) -> str:
     lines = []
     for p in agents:
         both = [s for (s, q) in score if q == p and (s, "mpc") in score]
+        if not both:
+            continue
         beaten = [(s, score[(s, p)] / max(score[(s, "mpc")], 1e-300)) for s in both]
         beaten = [(s, f) for s, f in beaten if f > 1.0]
         where = ", ".join(f"{s} ({f:.3g}×)" for s, f in sorted(beaten, key=lambda sf: -sf[1]))

@@ -211,3 +211,4 @@ def test_the_mpc_table_lists_where_mpc_beats_each_agent_and_by_how_much():
     assert "| agent | 1 of 2: a (2.5×) |" in text.splitlines()
     assert "ctc" not in text.split("|---|---|")[1]  # baselines are not agents
     assert mpc_table([row("a", "mpc", 1.0), row("a", "ctc", 2.0)]) == ""
+    assert mpc_table([row("a", "agent", 1.0), row("a", "ctc", 2.0)]) == ""  # no MPC row beside it

@@ -217,27 +217,13 @@ def test_no_harm_validation_ranks_every_harmless_policy_above_any_harmful_one(tm
     """The no-harm score over several scenarios, against ratios computed here from independent
     rollouts of the same seeds: the mean of the per-scenario mean ratios when no scenario is worse
     than the controller, else 1 + the worst scenario mean; eval.csv gets one column per scenario."""
-    import argparse
 
     from baselines.common import RESIDUAL_ID, load_scenario, rollout, scenario_env_id
-    from baselines.train_residual import VALIDATION_SEED, _Trainer, append_eval, read_best
+    from baselines.train_residual import VALIDATION_SEED, append_eval, read_best
     from ctc_gym.scoring import PRIMARY
 
-    args = argparse.Namespace(
-        algo="ppo",
-        scenario="paper",
-        timesteps=1,
-        seed=0,
-        out=str(tmp_path),
-        resume=False,
-        env_kwargs=None,
-        hp={"validation": "no_harm", "validation_scenarios": {"paper": 1, "random_moves": 2}},
-    )
-    trainer = _Trainer(args)
-
-    class Vecnorm:  # identity statistics
-        def normalize_obs(self, obs):
-            return obs
+    hp = {"validation": "no_harm", "validation_scenarios": {"paper": 1, "random_moves": 2}}
+    trainer = _trainer(tmp_path, "paper", None, hp)
 
     def ratio(name, a, n):
         kwargs = {**load_scenario(name), **(trainer.hp.get("env_kwargs") or {})}
@@ -249,9 +235,9 @@ def test_no_harm_validation_ranks_every_harmless_policy_above_any_harmful_one(tm
             out.append(mine / ctc)
         return float(np.mean(out))
 
-    zero = trainer.validate(_Fixed(0.0), Vecnorm())
+    zero = trainer.validate(_Fixed(0.0), _Identity())
     assert zero == pytest.approx(1.0, abs=1e-12)  # the controller itself: ratio 1 everywhere, no harm
-    push = trainer.validate(_Fixed(0.3), Vecnorm())
+    push = trainer.validate(_Fixed(0.3), _Identity())
     parts = {"paper": ratio("paper", 0.3, 1), "random_moves": ratio("random_moves", 0.3, 2)}
     assert trainer.last_parts == pytest.approx(parts, rel=1e-12)
     assert max(parts.values()) > 1 and push == pytest.approx(1 + max(parts.values()), rel=1e-12)
@@ -267,35 +253,48 @@ def test_validation_measures_an_agent_with_an_estimator_against_the_controller_o
     """An agent's ``estimator`` is part of the agent: its validation ratio divides by the plain
     controller on the measured state, so a zero residual on the Kalman estimate scores ctc+kf's
     ratio to ctc (well below 1 under sensor noise), from independent rollouts of the same seeds."""
-    import argparse
 
     from baselines.common import RESIDUAL_ID, load_scenario, rollout, scenario_env_id
-    from baselines.train_residual import VALIDATION_SEED, _Trainer
+    from baselines.train_residual import VALIDATION_SEED
     from ctc_gym.scoring import PRIMARY
 
-    args = argparse.Namespace(
-        algo="ppo",
-        scenario="noisy",
-        timesteps=1,
-        seed=0,
-        out=str(tmp_path),
-        resume=False,
-        env_kwargs={"estimator": "kalman"},
-        hp={"validation": "relative", "eval_episodes": 1},
+    trainer = _trainer(
+        tmp_path, "noisy", {"estimator": "kalman"}, {"validation": "relative", "eval_episodes": 1}
     )
-    trainer = _Trainer(args)
 
-    class Vecnorm:
-        def normalize_obs(self, obs):
-            return obs
-
-    score = trainer.validate(_Fixed(0.0), Vecnorm())
+    score = trainer.validate(_Fixed(0.0), _Identity())
     kwargs = {**load_scenario("noisy"), **trainer.hp["env_kwargs"]}
     plain = {k: v for k, v in kwargs.items() if k != "estimator"}
     mine = rollout(gym.make(scenario_env_id(RESIDUAL_ID, kwargs), **kwargs), _Fixed(0.0), VALIDATION_SEED)
     ctc = rollout(gym.make(scenario_env_id(RESIDUAL_ID, plain), **plain), _Fixed(0.0), VALIDATION_SEED)
     expected = mine.metrics()[PRIMARY] / ctc.metrics()[PRIMARY]
     assert score == pytest.approx(expected, rel=1e-12) and score < 0.8
+
+
+def _trainer(tmp_path, scenario, env_kwargs, hp):
+    """A training run's validation on ``scenario`` (nothing trained or written)."""
+    import argparse
+
+    from baselines.train_residual import _Trainer
+
+    args = argparse.Namespace(
+        algo="ppo",
+        scenario=scenario,
+        timesteps=1,
+        seed=0,
+        out=str(tmp_path),
+        resume=False,
+        env_kwargs=env_kwargs,
+        hp=hp,
+    )
+    return _Trainer(args)
+
+
+class _Identity:
+    """Observation statistics that change nothing."""
+
+    def normalize_obs(self, obs):
+        return obs
 
 
 class _Fixed:
