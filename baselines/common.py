@@ -113,8 +113,39 @@ class EstimatedControllerPolicy:
 
 #: The estimated-controller specs of :func:`make_policy` and their estimators.
 ESTIMATED = {"ctc+kf": "kalman", "ctc+kfd": "kalman+disturbance"}
-#: The baselines of :func:`make_policy` by name (every other spec is an agent folder or file).
+#: The baselines of :func:`make_policy` by name (every other spec is an agent folder or file, or
+#: an MPC variant ``mpc:key=value,...``, see :func:`mpc_options`).
 BASELINES = ("zero", "ctc", "ctc+kf", "ctc+kfd", "lqr", "mpc")
+#: The settings an MPC variant may change, with their bounds (``baselines.mpc.MPCPolicy``).
+MPC_OPTIONS = {"block": (int, 1, 50), "horizon": (float, 0.1, 10.0)}
+
+
+def is_baseline(spec: str) -> bool:
+    """Whether a policy spec (or an evaluation row's policy label) names a baseline, an MPC
+    variant included, rather than an agent."""
+    return spec in BASELINES or spec.startswith("mpc:")
+
+
+def mpc_options(spec: str) -> dict[str, Any]:
+    """The MPC settings of a variant spec: ``mpc:block=1`` → ``{"block": 1}`` (``block``: steps
+    each input is held, 1–50; ``horizon``: the preview [s], 0.1–10). A bad spec is a
+    :class:`UsageError` naming the setting and its range."""
+    out: dict[str, Any] = {}
+    for item in spec.split(":", 1)[1].split(","):
+        key, eq, value = item.partition("=")
+        if key not in MPC_OPTIONS or not eq:
+            raise UsageError(f"policy {spec!r}: MPC settings are key=value with keys {sorted(MPC_OPTIONS)}")
+        kind, lo, hi = MPC_OPTIONS[key]
+        try:
+            v = kind(value)
+        except ValueError:
+            v = None
+        if v is None or not lo <= v <= hi:
+            raise UsageError(
+                f"policy {spec!r}: {key} must be a{'n int' if kind is int else ' number'} in [{lo}, {hi}]"
+            )
+        out[key] = v
+    return out
 
 
 class AgentPolicy:
@@ -248,8 +279,8 @@ def _read_algo(path: Path) -> str:
 
 
 def make_policy(spec: str, env: gym.Env | None = None):
-    """``zero``, ``ctc``, ``ctc+kf``, ``ctc+kfd``, ``lqr``, ``mpc`` or a path to a model
-    file/folder."""
+    """``zero``, ``ctc``, ``ctc+kf``, ``ctc+kfd``, ``lqr``, ``mpc``, an MPC variant
+    (``mpc:block=1``, :func:`mpc_options`) or a path to a model file/folder."""
     if spec == "zero":
         return ZeroPolicy()
     if spec in ESTIMATED:
@@ -264,10 +295,13 @@ def make_policy(spec: str, env: gym.Env | None = None):
         pol = lqr_policy(env)
         pol.env_id = PLAIN_ID
         return pol
-    if spec == "mpc":
+    if spec == "mpc" or spec.startswith("mpc:"):
+        import functools
+
         from .mpc import MPCPolicy
 
-        return _PerScenario(MPCPolicy)
+        kwargs = mpc_options(spec) if spec != "mpc" else {}
+        return _PerScenario(functools.partial(MPCPolicy, **kwargs) if kwargs else MPCPolicy)
     return AgentPolicy(spec)
 
 

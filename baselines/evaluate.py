@@ -42,10 +42,10 @@ from ctc_gym.models import get_system
 from ctc_gym.scoring import display_unit, metric_unit, primary, score_label, score_name, summarize
 
 from .common import (
-    BASELINES,
     HELD_OUT_SEED,
     UsageError,
     acts_on,
+    is_baseline,
     load_scenario,
     make_policy,
     rollout,
@@ -145,7 +145,7 @@ def evaluate(
 
 
 def _label(spec: str) -> str:
-    return spec if spec in BASELINES else Path(spec).name.replace(".zip", "")
+    return spec if is_baseline(spec) else Path(spec).name.replace(".zip", "")
 
 
 def _score_labels(rows: list[dict[str, Any]]) -> dict[str, str]:
@@ -259,11 +259,11 @@ def relative_table(rows: list[dict[str, Any]], reps: int = 5000) -> str:
 
 
 def mpc_table(rows: list[dict[str, Any]]) -> str:
-    """Markdown table: for each agent (every policy that is not one of ``BASELINES``), the
+    """Markdown table: for each agent (every policy that is not a baseline), the
     scenarios where MPC's mean headline score is lower than the agent's, with the agent's score
     over MPC's (how much MPC beats it by), of the scenarios where both ran."""
     score = {(r["scenario"], r["policy"]): r["metrics"][r["score"]]["mean"] for r in rows}
-    agents = [p for p in dict.fromkeys(r["policy"] for r in rows) if p not in BASELINES]
+    agents = [p for p in dict.fromkeys(r["policy"] for r in rows) if not is_baseline(p)]
     lines = []
     for p in agents:
         both = [s for (s, q) in score if q == p and (s, "mpc") in score]

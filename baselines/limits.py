@@ -38,9 +38,10 @@ A scenario's actuator delay is a shift of a clairvoyant open-loop input and is i
 noise does not reach an open-loop input (the stabilised replay reads the true state).
 
 Writes DIR/limits.json and DIR/limits.md (default results/limits) and prints the table. With
-``--against RESULTS_JSON`` (an evaluation's results.json) it also writes DIR/comparison.md: every
-policy of that evaluation beside the limit, in the limit's metric, and the best causal policy
-over the limit; ``--rows LIMITS_JSON`` reads the limits from a file instead of computing them.
+``--against RESULTS_JSON`` (an evaluation's results.json; repeatable) it also writes
+DIR/comparison.md: every policy of those evaluations beside the limit, in the limit's metric (MPC
+and its variants, e.g. ``mpc:block=1``, in one column with their solve times), and the best
+causal policy over the limit; ``--rows LIMITS_JSON`` reads the limits from a file instead of computing them.
 """
 
 from __future__ import annotations
@@ -57,7 +58,7 @@ import numpy as np
 from ctc_gym._io import atomic_write_text
 from ctc_gym.scoring import EpisodeRecorder, display_unit, error_name
 
-from .common import BASELINES, PLAIN_ID, UsageError, load_scenario, scenario_env_id, scenario_names
+from .common import PLAIN_ID, UsageError, is_baseline, load_scenario, scenario_env_id, scenario_names
 from .linear import (
     Partition,
     ReferenceLinearization,
@@ -476,18 +477,31 @@ def comparison_table(rows: list[dict[str, Any]], evaluated: list[dict[str, Any]]
     ]
     for r in rows:
         scen, unit = r["scenario"], r["unit"]
-        base = {p: score(scen, p, unit) for p in ("ctc", "ctc+kf", "ctc+kfd", "lqr", "mpc")}
+        base = {p: score(scen, p, unit) for p in ("ctc", "ctc+kf", "ctc+kfd", "lqr")}
         agents = [
             (v, p)
             for (s, p), _ in by.items()
-            if s == scen and p not in BASELINES and (v := score(s, p, unit))
+            if s == scen and not is_baseline(p) and (v := score(s, p, unit))
         ]
         best_agent = min(agents) if agents else None
-        causal = [v for v in (*base.values(), best_agent[0] if best_agent else None) if v is not None]
-        mpc = fmt(base["mpc"])
-        t = by.get((scen, "mpc"), {}).get("solve_time_us")
-        if t is not None and base["mpc"] is not None:
-            mpc += f" ({t['median'] / 1e3:.2g} ms)"
+        # MPC and its variants (mpc:block=1, ...): each with its median solve time per step
+        mpcs = [
+            (v, p)
+            for (s, p), _ in by.items()
+            if s == scen and p.split(":")[0] == "mpc" and (v := score(s, p, unit))
+        ]
+        best_mpc = min(mpcs) if mpcs else None
+        causal = [
+            v
+            for v in (*base.values(), best_agent and best_agent[0], best_mpc and best_mpc[0])
+            if v is not None
+        ]
+        mpc = "—"
+        for v, p in sorted(mpcs, key=lambda vp: vp[1]):  # "mpc" first, then its variants
+            t = by[(scen, p)].get("solve_time_us")
+            what = ", ".join(x for x in (p.partition(":")[2], t and f"{t['median'] / 1e3:.3g} ms") if x)
+            cell = f"{fmt(v)} ({what})" if what else fmt(v)
+            mpc = cell if mpc == "—" else f"{mpc} / {cell}"
         lo, hi = r["limit_lower"], r["limit_upper"]
         if hi is None:
             limit, ratio = "—", "—"
@@ -518,8 +532,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument(
         "--against",
         default=None,
+        action="append",
         metavar="RESULTS_JSON",
-        help="an evaluation's results.json: also write DIR/comparison.md, the policies beside the limits",
+        help="an evaluation's results.json: also write DIR/comparison.md, the policies beside the "
+        "limits (repeatable: the rows of every file, a later file's row replacing an earlier one's)",
     )
     parser.add_argument(
         "--rows",
@@ -562,12 +578,24 @@ def main(argv: list[str] | None = None) -> int:
     return 0 if args.against is None else _write_comparison(rows, args.against, out)
 
 
-def _write_comparison(rows: list[dict[str, Any]], against: str, out: Path) -> int:
-    try:
-        evaluated = json.loads(Path(against).read_text())
-    except (OSError, ValueError) as exc:
-        print(f"limits: error: --against: {exc}", file=sys.stderr)
-        return 2
+def _write_comparison(rows: list[dict[str, Any]], against: list[str], out: Path) -> int:
+    evaluated: list[dict[str, Any]] = []
+    for path in against:
+        try:
+            more = json.loads(Path(path).read_text())
+        except (OSError, ValueError) as exc:
+            print(f"limits: error: --against {path}: {exc}", file=sys.stderr)
+            return 2
+        if not (
+            isinstance(more, list)
+            and all(isinstance(r, dict) and {"scenario", "policy"} <= set(r) for r in more)
+        ):
+            print(
+                f"limits: error: --against {path}: not an evaluation's results.json (a list of rows)",
+                file=sys.stderr,
+            )
+            return 2
+        evaluated += more  # comparison_table keys by (scenario, policy): a later row replaces
     table = comparison_table(rows, evaluated)
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "comparison.md", table)

@@ -212,3 +212,21 @@ def test_the_mpc_table_lists_where_mpc_beats_each_agent_and_by_how_much():
     assert "ctc" not in text.split("|---|---|")[1]  # baselines are not agents
     assert mpc_table([row("a", "mpc", 1.0), row("a", "ctc", 2.0)]) == ""
     assert mpc_table([row("a", "agent", 1.0), row("a", "ctc", 2.0)]) == ""  # no MPC row beside it
+
+
+def test_an_mpc_variant_spec_sets_its_options_and_a_bad_one_names_the_setting():
+    from baselines.common import UsageError, is_baseline, make_policy, mpc_options
+
+    assert mpc_options("mpc:block=1") == {"block": 1}
+    assert mpc_options("mpc:block=2,horizon=5") == {"block": 2, "horizon": 5.0}
+    assert is_baseline("mpc:block=1") and is_baseline("lqr") and not is_baseline("baselines/models/paper")
+    assert make_policy("mpc:block=3").cls.keywords == {"block": 3}
+    for spec, needle in [
+        ("mpc:block=0", r"block must be an int in \[1, 50\]"),
+        ("mpc:block=1.5", r"block must be an int in \[1, 50\]"),
+        ("mpc:horizon=99", r"horizon must be a number in \[0.1, 10.0\]"),
+        ("mpc:speed=2", r"keys \['block', 'horizon'\]"),
+        ("mpc:block", "key=value"),
+    ]:
+        with pytest.raises(UsageError, match=needle):
+            mpc_options(spec)

@@ -358,6 +358,11 @@ def test_the_comparison_puts_each_policy_beside_the_limit_in_the_limits_unit():
     assert s[7].rstrip(" |") == "1.20–1.50"  # the best causal policy (6) over the bracket
     t = next(x for x in lines if x.startswith("| `t`")).split(" | ")
     assert t[6] == "≤ 2" and t[7].rstrip(" |") == "1.50"
+    # an MPC variant joins MPC's cell with its solve time, and counts as a causal policy
+    fine = {**ev("s", "mpc:block=1", 4.5), "solve_time_us": {"median": 2.5e5, "max": 9e5}}
+    lines = comparison_table(limits, [*evaluated, fine]).splitlines()
+    s = next(x for x in lines if x.startswith("| `s`")).split(" | ")
+    assert s[5] == "8 / 4.5 (block=1, 250 ms)" and s[7].rstrip(" |") == "0.90–1.12"
 
 
 def test_mpc_takes_a_drawn_asymmetric_bound_from_the_reset_info():
