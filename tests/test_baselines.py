@@ -156,14 +156,30 @@ def test_shipped_models_load_and_run(path, tmp_path):
     import numpy as np
     import yaml
 
-    from baselines.common import RESIDUAL_ID, AgentPolicy, load_scenario, rollout
+    from baselines.common import (
+        RESIDUAL_ID,
+        AgentPolicy,
+        ReferenceControllerPolicy,
+        load_scenario,
+        rollout,
+        scenario_env_id,
+    )
+    from ctc_gym.scoring import primary
 
     agent = AgentPolicy(path)
     scenario = yaml.safe_load((Path(path) / "args.yml").read_text())["scenario"]  # trained on
-    env = gym.make(RESIDUAL_ID, **{**load_scenario(scenario), **agent.env_kwargs})
-    rec = rollout(env, agent, seed=123)
-    m = rec.metrics()
-    assert m["steps"] == 1500 and np.isfinite(m["rms_x2_error_mm"])
+    kwargs = {**load_scenario(scenario), **agent.env_kwargs}
+    env = gym.make(scenario_env_id(RESIDUAL_ID, kwargs), **kwargs)
+    m = rollout(env, agent, seed=123).metrics()
+    plain = {k: v for k, v in kwargs.items() if k != "estimator"}  # the controller alone
+    ctc = rollout(gym.make(scenario_env_id(RESIDUAL_ID, plain), **plain), ReferenceControllerPolicy(), 123)
+    system = agent.systems[0]
+    # on the scenario it trained on, it keeps the task at least as long as the controller alone
+    # (alone it may lose the vehicle sooner: the quadrotor, seed 123) and does no great harm where
+    # both finish
+    assert m["steps"] >= ctc.metrics()["steps"] and np.isfinite(primary(m, system))
+    if m["steps"] == ctc.metrics()["steps"]:
+        assert primary(m, system) < 2.0 * primary(ctc.metrics(), system)
     assert (MODEL_DIR / Path(path).name / "vecnormalize.pkl").is_file()
 
 

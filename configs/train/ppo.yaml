@@ -69,3 +69,83 @@ ctc_gym:
         noisy: 2
         random_moves: 3
         randomized: 8
+    # Every other system's agent is trained as the generalist is: a specialist on the nominal
+    # task (<system>, the env's own observation statistics), then trained on from there on the
+    # system's randomized scenario with those statistics frozen, half of the episodes nominal, a
+    # small learning rate and clip range, chosen by the no-harm score over every scenario of the
+    # system against the controller alone on the measured state. The agent acts on the
+    # controller with the disturbance-estimating Kalman filter (`estimator`, recorded in its
+    # env_kwargs.yml: part of the agent). The residual is about 2 % of the env's input per unit
+    # action (a tenth of the crane's trolley force). The shaft's agent acts on the measurement:
+    # neither filter helps the controller there (the disturbance estimate harms on the mismatched
+    # and noisy shaft).
+    crane:
+      env_kwargs: {residual_scale: 0.05, estimator: kalman+disturbance}
+      reward: log_tracking
+      reward_scale: 5.0e-5
+      eval_episodes: 1
+    crane_randomized:
+      init_from: runs/ppo_crane_s0
+      env_kwargs: {residual_scale: 0.05, estimator: kalman+disturbance}
+      training_env_kwargs: {randomize_plant: {nominal_probability: 0.5}}
+      normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0, freeze_obs: true}
+      learning_rate: 1.0e-4
+      clip_range: 0.1
+      reward: log_tracking
+      reward_scale: 5.0e-5
+      eval_freq: 12500
+      validation: no_harm
+      validation_scenarios: {crane: 1, crane_mismatch: 1, crane_saturated: 1, crane_noisy: 2, crane_randomized: 6}
+    uav:
+      env_kwargs: {residual_scale: 0.006, estimator: kalman+disturbance}
+      reward: log_tracking
+      reward_scale: 5.0e-5
+      eval_episodes: 1
+    uav_randomized:
+      init_from: runs/ppo_uav_s0
+      env_kwargs: {residual_scale: 0.006, estimator: kalman+disturbance}
+      # its training bounds reach uav_saturated's (scale 1), where the controller loses the vehicle
+      training_env_kwargs:
+        randomize_plant: {nominal_probability: 0.5, force_limit: {scale: [1.0, 2.2], unbounded_probability: 0.3}}
+      normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0, freeze_obs: true}
+      learning_rate: 1.0e-4
+      clip_range: 0.1
+      reward: log_tracking
+      reward_scale: 5.0e-5
+      eval_freq: 12500
+      validation: no_harm
+      validation_scenarios: {uav: 1, uav_mismatch: 1, uav_saturated: 1, uav_noisy: 2, uav_randomized: 6}
+    shaft:
+      env_kwargs: {residual_scale: 0.002}
+      reward: log_tracking
+      reward_scale: 5.0e-5
+      eval_episodes: 1
+    shaft_randomized:
+      init_from: runs/ppo_shaft_s0
+      env_kwargs: {residual_scale: 0.002}
+      training_env_kwargs: {randomize_plant: {nominal_probability: 0.5}}
+      normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0, freeze_obs: true}
+      learning_rate: 1.0e-4
+      clip_range: 0.1
+      reward: log_tracking
+      reward_scale: 5.0e-5
+      eval_freq: 12500
+      validation: no_harm
+      validation_scenarios: {shaft: 1, shaft_mismatch: 1, shaft_saturated: 1, shaft_noisy: 2, shaft_randomized: 6}
+    acroboter:
+      env_kwargs: {residual_scale: 0.5, estimator: kalman+disturbance}
+      reward: log_tracking
+      reward_scale: 5.0e-5
+      eval_episodes: 1
+    acroboter_randomized:
+      init_from: runs/ppo_acroboter_s0
+      env_kwargs: {residual_scale: 0.5, estimator: kalman+disturbance}
+      training_env_kwargs: {randomize_plant: {nominal_probability: 0.5}}
+      normalize: {norm_obs: true, norm_reward: true, clip_obs: 10.0, freeze_obs: true}
+      learning_rate: 1.0e-4
+      clip_range: 0.1
+      reward: log_tracking
+      reward_scale: 5.0e-5
+      eval_freq: 12500
+      validation: no_harm
+      validation_scenarios: {acroboter: 1, acroboter_mismatch: 1, acroboter_saturated: 1, acroboter_noisy: 2, acroboter_randomized: 6}

@@ -1,0 +1,9 @@
+algo: ppo
+env_kwargs: null
+hp: null
+no_progress: true
+out: runs/ppo_acroboter_randomized_s0
+resume: true
+scenario: acroboter_randomized
+seed: 0
+timesteps: 100000

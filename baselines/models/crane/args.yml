@@ -1,0 +1,9 @@
+algo: ppo
+env_kwargs: null
+hp: null
+no_progress: true
+out: runs/ppo_crane_randomized_s0
+resume: true
+scenario: crane_randomized
+seed: 0
+timesteps: 100000

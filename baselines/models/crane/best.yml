@@ -1,0 +1,3 @@
+timesteps: 25000
+best_model.zip: edaf8e29a798bb22e9f3246494695f24f3ef3747e48c4cacffd66e99dea2e65a
+vecnormalize.pkl: c969a7e71b41f3e51a7d8e07e2f71e28d12997d79b4bf472979c49057b6cb150

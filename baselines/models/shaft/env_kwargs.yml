@@ -1,0 +1,2 @@
+residual_scale: 0.002
+system: elastic_shaft

@@ -1,0 +1,9 @@
+algo: ppo
+env_kwargs: null
+hp: null
+no_progress: true
+out: runs/ppo_uav_randomized_s0b
+resume: true
+scenario: uav_randomized
+seed: 0
+timesteps: 100000

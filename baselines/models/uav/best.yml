@@ -1,0 +1,3 @@
+timesteps: 62504
+best_model.zip: f4232ac9a905c702bb0520c7476393e49fe2b88d029cc2b9b9a1a44a9470e225
+vecnormalize.pkl: 89247777708fc1d6cb9bd00ac31b36dc52fb03eec426d103ad8cfddfb741d8ec
