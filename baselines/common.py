@@ -61,8 +61,60 @@ def acts_on(policy: Any, kwargs: dict[str, Any]) -> bool:
     return systems is None or scenario_system(kwargs) in systems
 
 
+def is_scenario_path(spec: str) -> bool:
+    """Whether a scenario argument is a YAML file of your own (``*.yaml``/``*.yml``) rather than
+    the name of a bundled scenario."""
+    return spec.endswith((".yaml", ".yml"))
+
+
+def scenario_label(spec: str) -> str:
+    """How results name a scenario: a bundled one by its name, a file by its stem."""
+    return Path(spec).stem if is_scenario_path(spec) else spec
+
+
+def add_import_option(parser) -> None:
+    """``--import MODULE`` (repeatable): a module that registers a system of your own, imported
+    before any scenario or policy is read (:func:`ctc_gym.plugins.import_modules`)."""
+    parser.add_argument(
+        "--import",
+        dest="imports",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="import MODULE first (it registers a system of your own); repeatable",
+    )
+
+
+def import_systems(modules: list[str]) -> None:
+    """Import ``modules`` (see :func:`add_import_option`); a bad one is a :class:`UsageError`."""
+    from ctc_gym.plugins import import_modules
+
+    try:
+        import_modules(modules)
+    except ValueError as exc:
+        raise UsageError(" ".join(str(exc).split())) from None
+
+
 def load_scenario(name: str) -> dict[str, Any]:
-    """The gymnasium.make kwargs of a scenario (ctc_gym/configs/scenarios/<name>.yaml)."""
+    """The gymnasium.make kwargs of a scenario: a bundled one by name
+    (ctc_gym/configs/scenarios/<name>.yaml), or a YAML file of your own (:func:`is_scenario_path`:
+    a mapping of environment arguments, e.g. ``system:`` a system registered by ``--import``)."""
+    if is_scenario_path(name):
+        from ctc_gym._yaml import load_yaml_text
+
+        try:
+            text = Path(name).read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise UsageError(
+                f"scenario {name}: cannot read ({getattr(exc, 'strerror', None) or exc})"
+            ) from None
+        try:
+            data = load_yaml_text(text, name)
+        except ValueError as exc:
+            raise UsageError(" ".join(str(exc).split())) from None
+        if data is not None and not isinstance(data, dict):
+            raise UsageError(f"scenario {name}: must be a mapping of environment arguments")
+        return data or {}
     if name not in scenario_names():
         raise UsageError(f"unknown scenario {name!r}; known: {', '.join(scenario_names())}")
     try:

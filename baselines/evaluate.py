@@ -1,7 +1,7 @@
 """Evaluate policies on scenarios against the analytical trajectory.
 
-    python -m baselines.evaluate [--scenarios a,b] [--policies zero,ctc,PATH] [--episodes N]
-                                 [--seed S] [--out DIR]
+    python -m baselines.evaluate [--scenarios a,b,FILE.yaml] [--policies zero,ctc,PATH] [--episodes N]
+                                 [--seed S] [--out DIR] [--import MODULE ...]
 
 With no arguments: every scenario in ctc_gym/configs/scenarios/, the baselines ``zero`` (no
 force), ``ctc`` (the paper's controller), ``ctc+kf`` and ``ctc+kfd`` (the same controller on a
@@ -45,11 +45,14 @@ from .common import (
     HELD_OUT_SEED,
     UsageError,
     acts_on,
+    add_import_option,
+    import_systems,
     is_baseline,
     load_scenario,
     make_policy,
     rollout,
     scenario_env_id,
+    scenario_label,
     scenario_names,
     scenario_system,
     shipped_agents,
@@ -117,7 +120,7 @@ def evaluate(
             eps += [eps[0]] * (episodes - runs)  # the same episode for every other seed
             bar.update(episodes - runs)
             row = {
-                "scenario": scen,
+                "scenario": scenario_label(scen),
                 "policy": _label(spec),
                 "episodes": episodes,
                 "computed_episodes": runs,
@@ -139,7 +142,8 @@ def evaluate(
     atomic_write_text(out / "results.json", json.dumps(rows, indent=2) + "\n")
     atomic_write_text(out / "results.md", results_table(rows))
     for scen in scenarios:
-        _plot_scenario(scen, series[scen], out / f"{scen}.png", systems[scen])
+        label = scenario_label(scen)
+        _plot_scenario(label, series[scen], out / f"{label}.png", systems[scen])
     _plot_summary(rows, out / "summary.png")
     return rows
 
@@ -390,7 +394,11 @@ def main(argv: list[str] | None = None) -> int:
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    parser.add_argument("--scenarios", type=_csv, help="comma-separated (default: all)")
+    parser.add_argument(
+        "--scenarios",
+        type=_csv,
+        help="comma-separated bundled scenarios or YAML files of your own (default: every bundled one)",
+    )
     parser.add_argument(
         "--policies",
         type=_csv,
@@ -406,6 +414,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--out", default="results/evaluate", help="output folder")
     parser.add_argument("--no-progress", action="store_true")
+    add_import_option(parser)
     parser.add_argument(
         "--every-episode",
         action="store_true",
@@ -413,6 +422,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     args = parser.parse_args(argv)
     try:
+        import_systems(args.imports)
         if not 1 <= args.episodes <= MAX_EPISODES:
             raise UsageError(f"--episodes must be in [1, {MAX_EPISODES}]; got {args.episodes}")
         scenarios = args.scenarios or scenario_names()

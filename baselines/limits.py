@@ -58,7 +58,16 @@ import numpy as np
 from ctc_gym._io import atomic_write_text
 from ctc_gym.scoring import EpisodeRecorder, display_unit, error_name
 
-from .common import PLAIN_ID, UsageError, is_baseline, load_scenario, scenario_env_id, scenario_names
+from .common import (
+    PLAIN_ID,
+    UsageError,
+    add_import_option,
+    import_systems,
+    is_baseline,
+    load_scenario,
+    scenario_env_id,
+    scenario_names,
+)
 from .linear import (
     Partition,
     ReferenceLinearization,
@@ -543,8 +552,14 @@ def main(argv: list[str] | None = None) -> int:
         metavar="LIMITS_JSON",
         help="read the limits from this limits.json instead of computing them (with --against)",
     )
+    add_import_option(parser)
     args = parser.parse_args(argv)
     out = Path(args.out)
+    try:
+        import_systems(args.imports)
+    except UsageError as exc:
+        print(f"limits: error: {exc}", file=sys.stderr)
+        return 2
     if args.rows is not None:
         if args.against is None:
             print("limits: error: --rows needs --against", file=sys.stderr)

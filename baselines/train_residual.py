@@ -68,6 +68,8 @@ from .common import (
     UsageError,
     _one_line,
     _sha256,
+    add_import_option,
+    import_systems,
     load_scenario,
     rollout,
     scenario_env_id,
@@ -818,6 +820,7 @@ def command_line(args: argparse.Namespace) -> str:
     which call :class:`_Trainer` directly)."""
     parts = ["python -m baselines.train_residual", f"--algo {args.algo}", f"--scenario {args.scenario}"]
     parts += [f"--timesteps {args.timesteps}", f"--seed {args.seed}", f"--out {shlex.quote(str(args.out))}"]
+    parts += [f"--import {m}" for m in getattr(args, "imports", None) or ()]
     for flag, val in (("--hp", getattr(args, "hp", None)), ("--env-kwargs", args.env_kwargs)):
         if val:
             parts.append(f"{flag} {shlex.quote(yaml.safe_dump(val, default_flow_style=True).strip())}")
@@ -952,12 +955,14 @@ def build_parser() -> argparse.ArgumentParser:
         help='hyper-parameter overrides, e.g. "{learning_rate: 1.0e-4, n_envs: 4}"',
     )
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+    add_import_option(parser)
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        import_systems(args.imports)
         if args.timesteps is not None and args.timesteps <= 0:
             raise UsageError(f"--timesteps must be > 0; got {args.timesteps}")
         if args.seed < 0 or 1000 * args.seed + 1000 > VALIDATION_SEED:

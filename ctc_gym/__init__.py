@@ -5,7 +5,9 @@ Gymnasium environments ``<Stem>NatCoord`` and ``<Stem>NatCoordResidual`` (e.g.
 ``CartPoleNatCoord-v1``, ``CraneHoistNatCoordResidual-v1``), each with a native vector entry
 point: ``-v1`` has float32 actions (Gymnasium's MuJoCo convention), ``-v0`` (where a system has
 it) float64 actions and is otherwise identical. ``gymnasium.make("ctc_gym:CartPoleNatCoord-v1")``
-imports it. A system of your own: :func:`register_system`.
+imports it. A system of your own: :func:`register_system`; the tools see it through
+``--import MODULE`` or an installed package's ``ctc_gym.systems`` entry point
+(:mod:`ctc_gym.plugins`).
 """
 
 from gymnasium.envs.registration import register, registry
@@ -43,9 +45,11 @@ def register_system(system):
 
 def _register_all() -> None:
     from .models import REGISTRY
+    from .plugins import load_entry_points
 
     for system in list(REGISTRY.values()):
         register_system(system)
+    load_entry_points()  # installed packages' systems (the ``ctc_gym.systems`` entry points)
 
 
 _register_all()

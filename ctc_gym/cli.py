@@ -1,4 +1,4 @@
-"""Command line: ``ctc-gym reproduce [--config FILE|CASE ...] [--out DIR]``.
+"""Command line: ``ctc-gym reproduce [--config FILE|CASE ...] [--out DIR] [--import MODULE ...]``.
 
 Bad input (a config, ``--out``) ends with one line ``ctc-gym: error: <message>`` on stderr and
 exit code 2, before anything is simulated.
@@ -14,8 +14,10 @@ from . import __version__
 
 def _reproduce(args: argparse.Namespace) -> int:
     from .config import Config
+    from .plugins import import_modules
     from .reproduce import check_out, default_configs, format_table, reproduce
 
+    import_modules(args.imports or ())  # systems of your own, before the configs name them
     out = check_out(args.out)  # before the configs and the (long) simulation
     configs = [Config.from_yaml(p) for p in args.config] if args.config else default_configs()
     names = [c.name for c in configs]
@@ -51,6 +53,13 @@ def main(argv: list[str] | None = None) -> int:
         default="results/reproduce",
         metavar="DIR",
         help="output folder (default: results/reproduce)",
+    )
+    rep.add_argument(
+        "--import",
+        dest="imports",
+        action="append",
+        metavar="MODULE",
+        help="import MODULE first (it registers a system of your own); repeatable",
     )
     rep.add_argument(
         "--no-figures", action="store_true", help="skip the PNGs and the paper's ε-method reference"
