@@ -519,7 +519,8 @@ def comparison_table(rows: list[dict[str, Any]], evaluated: list[dict[str, Any]]
             ratio = f"{min(causal) / hi:.2f}" if causal else "—"
         else:
             limit = f"{fmt(lo)}–{fmt(hi)}"
-            ratio = f"{min(causal) / hi:.2f}–{min(causal) / lo:.2f}" if causal else "—"
+            a, b = (f"{min(causal) / x:.2f}" for x in (hi, lo)) if causal else ("—", "—")
+            ratio = a if a == b else f"{a}–{b}"
         agent = f"{fmt(best_agent[0])} (`{best_agent[1]}`)" if best_agent else "—"
         cells = (f"`{scen}`", unit, fmt(base["ctc"]), fmt(base["lqr"]), agent, mpc, limit, ratio)
         lines.append("| " + " | ".join(cells) + " |")
