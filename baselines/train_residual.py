@@ -719,6 +719,8 @@ class _Trainer:
                 self.next_ckpt = (model.num_timesteps // ckpt_freq + 1) * ckpt_freq
 
             def _on_step(self) -> bool:
+                if interrupt.requested:  # Ctrl-C: stop at this step boundary (see _Interrupt)
+                    return False
                 n = self.model.num_timesteps
                 score = saved = None
                 if n >= self.next_eval:
@@ -747,14 +749,18 @@ class _Trainer:
 
         remaining = int(args.timesteps) - int(model.num_timesteps)
         t0 = time.perf_counter()
+        interrupt = _Interrupt()
         try:
-            if remaining > 0:
-                model.learn(
-                    total_timesteps=remaining,
-                    callback=_Callback(),
-                    reset_num_timesteps=loaded is None,
-                    progress_bar=not args.no_progress,
-                )
+            with interrupt:
+                if remaining > 0:
+                    model.learn(
+                        total_timesteps=remaining,
+                        callback=_Callback(),
+                        reset_num_timesteps=loaded is None,
+                        progress_bar=not args.no_progress,
+                    )
+            if interrupt.requested:
+                raise KeyboardInterrupt
         except KeyboardInterrupt:
             n = int(model.num_timesteps)
             save_checkpoint(model, vecnorm, ckpt_dir, n)
@@ -777,6 +783,39 @@ class _Trainer:
             f"wall clock); best validation {self.score_name} = {read_best(eval_csv):.4g}"
         )
         return 0
+
+
+class _Interrupt:
+    """Ctrl-C (SIGINT) during training as a request, not an exception: the first one sets
+    ``requested`` and the training loop stops at its next step (the callback returns False), so
+    that no ``KeyboardInterrupt`` is raised inside torch, numba or a write in progress, where it
+    can leave a lock held or a file half-written; a second one raises ``KeyboardInterrupt`` at
+    once. Only in the main thread (a signal handler can be set there only: elsewhere, e.g. in a
+    sweep's worker, SIGINT keeps its usual behaviour)."""
+
+    def __init__(self) -> None:
+        self.requested = False
+        self._old: Any = None
+
+    def _handler(self, signum, frame) -> None:
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self) -> _Interrupt:
+        import signal
+        import threading
+
+        if threading.current_thread() is threading.main_thread():
+            self._old = signal.signal(signal.SIGINT, self._handler)
+        return self
+
+    def __exit__(self, *exc: Any) -> None:
+        import signal
+
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+            self._old = None
 
 
 def _resumable_csv(path: Path, keep_until: int | None):

@@ -80,8 +80,18 @@ def test_bad_sweep_config_names_the_field(tmp_path, changes, needle):
 def test_shipped_sweep_config_is_valid_with_five_seeds():
     spec = load_sweep(ROOT / "configs" / "sweeps" / "shipped.yaml")
     assert len(spec["seeds"]) >= 5
-    shipped = sorted(p.name for p in (ROOT / "baselines" / "models").iterdir() if p.is_dir())
+    import yaml
+
+    from baselines.common import load_scenario, scenario_system
+    from ctc_gym.models import DEFAULT_SYSTEM
+
+    def cartpole(folder):  # the sweep selected the cart-pole's agents; the other systems' are one run each
+        scenario = yaml.safe_load((folder / "args.yml").read_text())["scenario"]
+        return scenario_system(load_scenario(scenario)) == DEFAULT_SYSTEM
+
+    shipped = sorted(p.name for p in (ROOT / "baselines" / "models").iterdir() if p.is_dir() and cartpole(p))
     assert set(shipped) - {"generalist"} <= set(spec["scenarios"])  # the specialists
+    assert len(shipped) >= 7 and "crane" not in shipped
     generalist = load_sweep(ROOT / "configs" / "sweeps" / "generalist.yaml")
     assert len(generalist["seeds"]) >= 5 and generalist["scenarios"] == ["randomized"]
 
