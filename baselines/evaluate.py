@@ -1,7 +1,7 @@
 """Evaluate policies on scenarios against the analytical trajectory.
 
     python -m baselines.evaluate [--scenarios a,b,FILE.yaml] [--policies zero,ctc,PATH] [--episodes N]
-                                 [--seed S] [--out DIR] [--import MODULE ...]
+                                 [--seed S] [--out DIR] [--jobs J] [--import MODULE ...]
 
 With no arguments: every scenario in ctc_gym/configs/scenarios/, the baselines ``zero`` (no
 force), ``ctc`` (the paper's controller), ``ctc+kf`` and ``ctc+kfd`` (the same controller on a
@@ -60,6 +60,8 @@ from .common import (
 
 #: The most episodes per cell ``--episodes`` accepts.
 MAX_EPISODES = 1000
+#: The most worker processes ``--jobs`` accepts.
+MAX_JOBS = 64
 
 
 def deterministic(kwargs: dict[str, Any]) -> bool:
@@ -81,71 +83,128 @@ def evaluate(
     out: Path,
     progress: bool = True,
     every_episode: bool = False,
+    jobs: int = 1,
+    imports: tuple[str, ...] = (),
 ) -> list[dict[str, Any]]:
     """Run every scenario × policy for ``episodes`` seeds (seed, seed + 1, ...); write files.
 
     On a :func:`deterministic` scenario every seed gives the same episode (the policies act
     deterministically), so it runs once and counts for each seed (the row's
-    ``computed_episodes``: 1); ``every_episode`` runs them all."""
+    ``computed_episodes``: 1); ``every_episode`` runs them all. ``jobs`` > 1 runs the scenarios
+    in that many worker processes (each builds its own policies; ``imports``: the modules they
+    import first, see ``--import``); the rows are the same as with one, in the same order, but
+    for MPC's solve times, which are measured."""
     from tqdm.auto import tqdm
 
-    built = [(spec, make_policy(spec)) for spec in policies]
     kwargs = {name: load_scenario(name) for name in scenarios}
-    rows: list[dict[str, Any]] = []
-    series: dict[str, dict[str, dict[str, np.ndarray]]] = {}
     systems = {name: scenario_system(kw) for name, kw in kwargs.items()}
-    bar = tqdm(total=len(scenarios) * len(built) * episodes, desc="evaluate", unit="ep", disable=not progress)
-    for scen in scenarios:
-        series[scen] = {}
-        envs: dict[str, gym.Env] = {}
-        for spec, policy in built:
-            if not acts_on(policy, kwargs[scen]):  # e.g. the cart-pole's LQR on another system
-                bar.update(episodes)
-                continue
-            extra = getattr(policy, "env_kwargs", {})  # an agent's own settings (residual_scale)
-            env_id = scenario_env_id(policy.env_id, kwargs[scen])
-            key = f"{env_id}|{sorted(extra.items())}"
-            if key not in envs:
-                envs[key] = gym.make(env_id, **{**kwargs[scen], **extra})
-            env = envs[key]
-            actor = policy.bind(env) if hasattr(policy, "bind") else policy
-            eps = []
-            runs = 1 if (deterministic(kwargs[scen]) and not every_episode) else episodes
-            for ep in range(runs):
-                rec = rollout(env, actor, seed + ep)
-                eps.append(rec.metrics())
-                if ep == 0:
-                    series[scen][_label(spec)] = rec.series()
-                bar.update(1)
-            eps += [eps[0]] * (episodes - runs)  # the same episode for every other seed
-            bar.update(episodes - runs)
-            row = {
-                "scenario": scenario_label(scen),
-                "policy": _label(spec),
-                "episodes": episodes,
-                "computed_episodes": runs,
-                "seed": seed,
-                "metrics": summarize(eps),
-                "system": systems[scen],
-                "score": score_name(systems[scen]),
-                "episode_scores": [primary(e, systems[scen]) for e in eps],
+    bar = tqdm(
+        total=len(scenarios) * len(policies) * episodes, desc="evaluate", unit="ep", disable=not progress
+    )
+    by_scenario: dict[str, tuple[list[dict[str, Any]], dict[str, dict[str, np.ndarray]]]] = {}
+    if jobs <= 1:
+        built = [(spec, make_policy(spec)) for spec in policies]
+        for scen in scenarios:
+            by_scenario[scen] = _scenario_rows(
+                scen, kwargs[scen], built, episodes, seed, every_episode, bar.update
+            )
+    else:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor, as_completed
+
+        # spawn: a fresh interpreter per worker (forking a process that runs torch or numba
+        # threads can deadlock the child)
+        ctx = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(
+            jobs, mp_context=ctx, initializer=import_systems, initargs=(list(imports),)
+        ) as pool:
+            futures = {
+                pool.submit(
+                    _scenario_worker, scen, kwargs[scen], policies, episodes, seed, every_episode
+                ): scen
+                for scen in scenarios
             }
-            times = getattr(actor, "solve_times", None)
-            if times:  # an optimising baseline: its cost per control step
-                row["solve_time_us"] = {
-                    "median": 1e6 * float(np.median(times)),
-                    "max": 1e6 * float(np.max(times)),
-                }
-            rows.append(row)
+            for fut in as_completed(futures):
+                by_scenario[futures[fut]] = fut.result()
+                bar.update(len(policies) * episodes)
     bar.close()
+    rows = [r for scen in scenarios for r in by_scenario[scen][0]]
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_text(out / "results.json", json.dumps(rows, indent=2) + "\n")
     atomic_write_text(out / "results.md", results_table(rows))
     for scen in scenarios:
         label = scenario_label(scen)
-        _plot_scenario(label, series[scen], out / f"{label}.png", systems[scen])
+        _plot_scenario(label, by_scenario[scen][1], out / f"{label}.png", systems[scen])
     _plot_summary(rows, out / "summary.png")
     return rows
+
+
+#: A worker's policies, built once per process (``jobs`` > 1).
+_WORKER_POLICIES: dict[str, Any] = {}
+
+
+def _scenario_worker(scen, kwargs, policies, episodes, seed, every_episode):
+    built = [(spec, _WORKER_POLICIES.setdefault(spec, make_policy(spec))) for spec in policies]
+    return _scenario_rows(scen, kwargs, built, episodes, seed, every_episode, lambda n: None)
+
+
+def _scenario_rows(
+    scen: str,
+    kwargs: dict[str, Any],
+    built: list[tuple[str, Any]],
+    episodes: int,
+    seed: int,
+    every_episode: bool,
+    tick: Any,
+) -> tuple[list[dict[str, Any]], dict[str, dict[str, np.ndarray]]]:
+    """The rows of one scenario (one per policy that acts on it) and the first episode's time
+    series of each, for the plots; ``tick(n)``: n episodes done."""
+    system = scenario_system(kwargs)
+    rows: list[dict[str, Any]] = []
+    series: dict[str, dict[str, np.ndarray]] = {}
+    envs: dict[str, gym.Env] = {}
+    for spec, policy in built:
+        if not acts_on(policy, kwargs):  # e.g. the cart-pole's LQR on another system
+            tick(episodes)
+            continue
+        extra = getattr(policy, "env_kwargs", {})  # an agent's own settings (residual_scale)
+        env_id = scenario_env_id(policy.env_id, kwargs)
+        key = f"{env_id}|{sorted(extra.items())}"
+        if key not in envs:
+            envs[key] = gym.make(env_id, **{**kwargs, **extra})
+        env = envs[key]
+        actor = policy.bind(env) if hasattr(policy, "bind") else policy
+        eps = []
+        runs = 1 if (deterministic(kwargs) and not every_episode) else episodes
+        for ep in range(runs):
+            rec = rollout(env, actor, seed + ep)
+            eps.append(rec.metrics())
+            if ep == 0:
+                series[_label(spec)] = rec.series()
+            tick(1)
+        eps += [eps[0]] * (episodes - runs)  # the same episode for every other seed
+        tick(episodes - runs)
+        row = {
+            "scenario": scenario_label(scen),
+            "policy": _label(spec),
+            "episodes": episodes,
+            "computed_episodes": runs,
+            "seed": seed,
+            "metrics": summarize(eps),
+            "system": system,
+            "score": score_name(system),
+            "episode_scores": [primary(e, system) for e in eps],
+        }
+        times = getattr(actor, "solve_times", None)
+        if times:  # an optimising baseline: its cost per control step
+            row["solve_time_us"] = {
+                "median": 1e6 * float(np.median(times)),
+                "max": 1e6 * float(np.max(times)),
+            }
+        rows.append(row)
+    for env in envs.values():
+        env.close()
+    return rows, series
 
 
 def _label(spec: str) -> str:
@@ -414,6 +473,12 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--out", default="results/evaluate", help="output folder")
     parser.add_argument("--no-progress", action="store_true")
+    parser.add_argument(
+        "--jobs",
+        type=int,
+        default=1,
+        help=f"worker processes, one scenario each at a time (1-{MAX_JOBS}; default 1: this process)",
+    )
     add_import_option(parser)
     parser.add_argument(
         "--every-episode",
@@ -423,6 +488,8 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         import_systems(args.imports)
+        if not 1 <= args.jobs <= MAX_JOBS:
+            raise UsageError(f"--jobs must be in [1, {MAX_JOBS}]; got {args.jobs}")
         if not 1 <= args.episodes <= MAX_EPISODES:
             raise UsageError(f"--episodes must be in [1, {MAX_EPISODES}]; got {args.episodes}")
         scenarios = args.scenarios or scenario_names()
@@ -438,6 +505,8 @@ def main(argv: list[str] | None = None) -> int:
             Path(args.out),
             progress=not args.no_progress,
             every_episode=args.every_episode,
+            jobs=args.jobs,
+            imports=tuple(args.imports),
         )
     except UsageError as exc:
         print(f"evaluate: error: {exc}", file=sys.stderr)

@@ -17,7 +17,7 @@ stage() {  # stage NAME COMMAND...: run it, then print how long it took
 
 stage install bash scripts/install.sh
 stage reproduce python -m ctc_gym reproduce --out results/reproduce
-stage evaluate python -m baselines.evaluate --out results/evaluate
+stage evaluate python -m baselines.evaluate --out results/evaluate --jobs 2  # two worker processes
 # MPC with one-step input blocks on the quadrotor's saturated task (too slow for every scenario)
 stage mpc-block1 python -m baselines.evaluate --scenarios uav_saturated --policies mpc:block=1 \
     --out results/evaluate/mpc_block1

@@ -246,3 +246,19 @@ def test_an_mpc_variant_spec_sets_its_options_and_a_bad_one_names_the_setting():
     ]:
         with pytest.raises(UsageError, match=needle):
             mpc_options(spec)
+
+
+def test_evaluate_in_worker_processes_gives_the_rows_of_one_process(tmp_path):
+    """--jobs 2 (spawned workers, each building its own policies) writes the same rows, in the
+    same order, as one process: every metric of every episode, an agent and MPC included (MPC's
+    solve times aside: they are measured)."""
+    from baselines.evaluate import evaluate
+
+    scenarios = ["shaft", "noisy"]
+    policies = ["ctc", "mpc", str(MODEL_DIR / "paper")]
+    one = evaluate(scenarios, policies, 1, 100000, tmp_path / "one", progress=False)
+    two = evaluate(scenarios, policies, 1, 100000, tmp_path / "two", progress=False, jobs=2)
+    for r in one + two:
+        r.pop("solve_time_us", None)
+    assert [(r["scenario"], r["policy"]) for r in one] == [(r["scenario"], r["policy"]) for r in two]
+    assert len(one) == 5 and one == two  # the cart-pole's agent does not act on the shaft
