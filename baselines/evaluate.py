@@ -98,12 +98,12 @@ def evaluate(
 
     kwargs = {name: load_scenario(name) for name in scenarios}
     systems = {name: scenario_system(kw) for name, kw in kwargs.items()}
+    built = [(spec, make_policy(spec)) for spec in policies]  # a bad spec fails here, before the bar
     bar = tqdm(
         total=len(scenarios) * len(policies) * episodes, desc="evaluate", unit="ep", disable=not progress
     )
     by_scenario: dict[str, tuple[list[dict[str, Any]], dict[str, dict[str, np.ndarray]]]] = {}
     if jobs <= 1:
-        built = [(spec, make_policy(spec)) for spec in policies]
         for scen in scenarios:
             by_scenario[scen] = _scenario_rows(
                 scen, kwargs[scen], built, episodes, seed, every_episode, bar.update
