@@ -15,6 +15,7 @@ import yaml
 import ctc_gym  # registers the environments
 from ctc_gym import configs as bundled
 from ctc_gym.models import DEFAULT_SYSTEM, get_system
+from ctc_gym.plugins import add_import_option  # noqa: F401  (the scripts' --import)
 from ctc_gym.scoring import EpisodeRecorder
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -72,21 +73,9 @@ def scenario_label(spec: str) -> str:
     return Path(spec).stem if is_scenario_path(spec) else spec
 
 
-def add_import_option(parser) -> None:
-    """``--import MODULE`` (repeatable): a module that registers a system of your own, imported
-    before any scenario or policy is read (:func:`ctc_gym.plugins.import_modules`)."""
-    parser.add_argument(
-        "--import",
-        dest="imports",
-        action="append",
-        default=[],
-        metavar="MODULE",
-        help="import MODULE first (it registers a system of your own); repeatable",
-    )
-
-
 def import_systems(modules: list[str]) -> None:
-    """Import ``modules`` (see :func:`add_import_option`); a bad one is a :class:`UsageError`."""
+    """Import ``modules`` (``--import``, :func:`ctc_gym.plugins.add_import_option`); a bad one is a
+    :class:`UsageError`."""
     from ctc_gym.plugins import import_modules
 
     try:
@@ -100,7 +89,7 @@ def load_scenario(name: str) -> dict[str, Any]:
     (ctc_gym/configs/scenarios/<name>.yaml), or a YAML file of your own (:func:`is_scenario_path`:
     a mapping of environment arguments, e.g. ``system:`` a system registered by ``--import``)."""
     if is_scenario_path(name):
-        from ctc_gym._yaml import load_yaml_text
+        from ctc_gym._bundled import parse_scenario
 
         try:
             text = Path(name).read_text(encoding="utf-8")
@@ -109,12 +98,9 @@ def load_scenario(name: str) -> dict[str, Any]:
                 f"scenario {name}: cannot read ({getattr(exc, 'strerror', None) or exc})"
             ) from None
         try:
-            data = load_yaml_text(text, name)
+            return parse_scenario(text, f"scenario {name}")
         except ValueError as exc:
             raise UsageError(" ".join(str(exc).split())) from None
-        if data is not None and not isinstance(data, dict):
-            raise UsageError(f"scenario {name}: must be a mapping of environment arguments")
-        return data or {}
     if name not in scenario_names():
         raise UsageError(f"unknown scenario {name!r}; known: {', '.join(scenario_names())}")
     try:
@@ -172,10 +158,15 @@ BASELINES = ("zero", "ctc", "ctc+kf", "ctc+kfd", "lqr", "mpc")
 MPC_OPTIONS = {"block": (int, 1, 50), "horizon": (float, 0.1, 10.0)}
 
 
+def is_mpc(spec: str) -> bool:
+    """Whether a policy spec (or an evaluation row's policy label) is MPC or one of its variants."""
+    return spec == "mpc" or spec.startswith("mpc:")
+
+
 def is_baseline(spec: str) -> bool:
     """Whether a policy spec (or an evaluation row's policy label) names a baseline, an MPC
     variant included, rather than an agent."""
-    return spec in BASELINES or spec.startswith("mpc:")
+    return spec in BASELINES or is_mpc(spec)
 
 
 def mpc_options(spec: str) -> dict[str, Any]:
@@ -347,7 +338,7 @@ def make_policy(spec: str, env: gym.Env | None = None):
         pol = lqr_policy(env)
         pol.env_id = PLAIN_ID
         return pol
-    if spec == "mpc" or spec.startswith("mpc:"):
+    if is_mpc(spec):
         import functools
 
         from .mpc import MPCPolicy

@@ -144,7 +144,10 @@ _WORKER_POLICIES: dict[str, Any] = {}
 
 
 def _scenario_worker(scen, kwargs, policies, episodes, seed, every_episode):
-    built = [(spec, _WORKER_POLICIES.setdefault(spec, make_policy(spec))) for spec in policies]
+    for spec in policies:
+        if spec not in _WORKER_POLICIES:  # (setdefault would build it again for every scenario)
+            _WORKER_POLICIES[spec] = make_policy(spec)
+    built = [(spec, _WORKER_POLICIES[spec]) for spec in policies]
     return _scenario_rows(scen, kwargs, built, episodes, seed, every_episode, lambda n: None)
 
 

@@ -64,6 +64,7 @@ from .common import (
     add_import_option,
     import_systems,
     is_baseline,
+    is_mpc,
     load_scenario,
     scenario_env_id,
     scenario_names,
@@ -494,11 +495,7 @@ def comparison_table(rows: list[dict[str, Any]], evaluated: list[dict[str, Any]]
         ]
         best_agent = min(agents) if agents else None
         # MPC and its variants (mpc:block=1, ...): each with its median solve time per step
-        mpcs = [
-            (v, p)
-            for (s, p), _ in by.items()
-            if s == scen and p.split(":")[0] == "mpc" and (v := score(s, p, unit))
-        ]
+        mpcs = [(v, p) for (s, p), _ in by.items() if s == scen and is_mpc(p) and (v := score(s, p, unit))]
         best_mpc = min(mpcs) if mpcs else None
         causal = [
             v

@@ -56,9 +56,15 @@ def read_text(name: str) -> str:
 def scenario(name: str) -> dict[str, Any]:
     """The ``gymnasium.make`` keyword arguments of the bundled scenario ``name``."""
     res = _resource(name, "scenarios", scenario_names(), "scenario")
-    data = load_yaml_text(res.read_text(encoding="utf-8"), f"scenarios/{name}{_SUFFIX}")
+    return parse_scenario(res.read_text(encoding="utf-8"), f"scenarios/{name}{_SUFFIX}")
+
+
+def parse_scenario(text: str, where: str) -> dict[str, Any]:
+    """The ``gymnasium.make`` keyword arguments of a scenario file's ``text`` (``where``: its
+    name in errors): a mapping, or nothing ({}); anything else is a one-line ``ValueError``."""
+    data = load_yaml_text(text, where)
     if data is None:
         return {}
     if not isinstance(data, dict):
-        raise ValueError(f"scenarios/{name}{_SUFFIX}: a scenario must be a mapping of environment arguments")
+        raise ValueError(f"{where}: a scenario must be a mapping of environment arguments")
     return data

@@ -17,7 +17,7 @@ def _reproduce(args: argparse.Namespace) -> int:
     from .plugins import import_modules
     from .reproduce import check_out, default_configs, format_table, reproduce
 
-    import_modules(args.imports or ())  # systems of your own, before the configs name them
+    import_modules(args.imports)  # systems of your own, before the configs name them
     out = check_out(args.out)  # before the configs and the (long) simulation
     configs = [Config.from_yaml(p) for p in args.config] if args.config else default_configs()
     names = [c.name for c in configs]
@@ -37,6 +37,8 @@ def _one_line(message: object, limit: int = 400) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``ctc-gym`` console script."""
+    from .plugins import add_import_option
+
     parser = argparse.ArgumentParser(prog="ctc-gym", description=__doc__)
     parser.add_argument("--version", action="version", version=f"ctc-gym {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -54,13 +56,7 @@ def main(argv: list[str] | None = None) -> int:
         metavar="DIR",
         help="output folder (default: results/reproduce)",
     )
-    rep.add_argument(
-        "--import",
-        dest="imports",
-        action="append",
-        metavar="MODULE",
-        help="import MODULE first (it registers a system of your own); repeatable",
-    )
+    add_import_option(rep)
     rep.add_argument(
         "--no-figures", action="store_true", help="skip the PNGs and the paper's ε-method reference"
     )

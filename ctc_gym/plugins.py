@@ -31,6 +31,20 @@ from typing import Any
 ENTRY_POINT_GROUP = "ctc_gym.systems"
 
 
+def add_import_option(parser: Any) -> None:
+    """Add ``--import MODULE`` (repeatable, into ``args.imports``, default ``[]``) to an
+    ``argparse`` parser: a module that registers a system of your own, for :func:`import_modules`
+    to import before anything names it."""
+    parser.add_argument(
+        "--import",
+        dest="imports",
+        action="append",
+        default=[],
+        metavar="MODULE",
+        help="import MODULE first (it registers a system of your own); repeatable",
+    )
+
+
 def import_modules(names: Iterable[str]) -> list[str]:
     """Import every module of ``names`` (each registers its systems as it is imported) and return
     the names. A name that is not a module path, or a module that cannot be imported, is a

@@ -499,7 +499,7 @@ def _check_declaration(system: System) -> None:
     scale = m.default_force_scale
     if not (isinstance(scale, (int, float)) and np.isfinite(scale) and scale > 0):
         raise ValueError(f"{mn}.default_force_scale must be a finite number > 0; got {scale!r}")
-    if not _names(m.derived_names) and m.derived_names != () or len(m.derived_units) != len(m.derived_names):
+    if not _names(m.derived_names) or len(m.derived_units) != len(m.derived_names):
         raise ValueError(f"{mn}.derived_names/derived_units must be tuples of names, one unit each")
     if system.servo_level not in LEVELS:
         raise ValueError(f"{who}: servo_level must be one of {list(LEVELS)}; got {system.servo_level!r}")
